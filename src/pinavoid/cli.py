@@ -1,0 +1,194 @@
+"""The ``pinavoid`` command.
+
+Errors on bad input print one line (``pinavoid: error: ...``) and exit with status 2;
+``--debug`` shows the traceback. Ctrl-C / SIGTERM stop a run cleanly: files already
+written are complete (atomic writes), and the command says which they are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .errors import PinavoidError
+
+__all__ = ["main"]
+
+
+def _cmd_info(args) -> int:
+    from .robot import load_robot
+
+    robot = load_robot(args.robot, ee_frame=args.ee_frame, package_dirs=args.package_dirs)
+    print(robot.describe())
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from .runner import run_scenarios
+    from .scenario import paper_scenarios
+
+    written: list[Path] = []
+    args._written = written
+    print(
+        f"pinavoid {__version__}: reproducing the paper's three planar scenarios into {args.out}",
+        file=sys.stderr,
+    )
+    run_scenarios(
+        paper_scenarios(),
+        args.out,
+        figures=not args.no_figures,
+        html=args.html,
+        stream=sys.stdout,
+        on_written=written.append,
+    )
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .runner import run_scenarios
+
+    written: list[Path] = []
+    args._written = written
+    run_scenarios(
+        args.scenario,
+        args.out,
+        figures=not args.no_figures,
+        html=args.html,
+        stream=sys.stdout,
+        on_written=written.append,
+    )
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from .scenario import load_scenario, shipped_scenarios
+
+    for name, path in shipped_scenarios().items():
+        sc = load_scenario(path)
+        print(f"{name:<28s} {sc.description}")
+        print(f"{'':<28s} {path}")
+    return 0
+
+
+def _cmd_play(args) -> int:
+    from .trajectory import Trajectory
+    from .viz import play, save_html
+
+    traj = Trajectory.load(args.run)
+    if args.html:
+        path = save_html(traj, args.html, show_capsules=args.capsules)
+        print(f"wrote {path}")
+        return 0
+    url = play(traj, zmq_url=args.zmq_url, open_browser=args.open, show_capsules=args.capsules)
+    print(f"meshcat: {url}")
+    if not args.no_wait and args.zmq_url is None:
+        print("serving; press Ctrl-C to stop", file=sys.stderr)
+        signal.pause() if hasattr(signal, "pause") else input()
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench import main as bench_main
+
+    return bench_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (also used to document the CLI)."""
+    p = argparse.ArgumentParser(prog="pinavoid", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"pinavoid {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("info", help="load a robot and print its model, frames and link capsules")
+    s.add_argument(
+        "robot", help="URDF path, 'planar_3r', or an example-robot-data name (panda, xarm7, ...)"
+    )
+    s.add_argument("--ee-frame", default=None)
+    s.add_argument("--package-dirs", nargs="*", default=None)
+    s.set_defaults(func=_cmd_info)
+
+    s = sub.add_parser(
+        "reproduce", help="run the paper's three scenarios before/after; write figures + summary"
+    )
+    s.add_argument("--out", default="reproduction", help="output folder (default: ./reproduction)")
+    s.add_argument("--html", action="store_true", help="also write a Meshcat HTML player per run")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.set_defaults(func=_cmd_reproduce)
+
+    s = sub.add_parser("run", help="run scenario file(s) (TOML); write summary.json, .npz, figures")
+    s.add_argument("scenario", nargs="+", help="scenario .toml file(s)")
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument("--html", action="store_true", help="also write a Meshcat HTML player per run")
+    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("scenarios", help="list the shipped scenario files")
+    s.set_defaults(func=_cmd_scenarios)
+
+    s = sub.add_parser(
+        "play", help="play a recorded run (.npz) in Meshcat, live or as a static HTML file"
+    )
+    s.add_argument("run", help="a .npz run written by reproduce/run")
+    s.add_argument(
+        "--html", default=None, metavar="FILE", help="write a self-contained HTML file instead"
+    )
+    s.add_argument("--zmq-url", default=None, help="attach to a running meshcat-server")
+    s.add_argument("--open", action="store_true", help="open the browser")
+    s.add_argument("--capsules", action="store_true", help="show the link capsules")
+    s.add_argument("--no-wait", action="store_true", help="return once the animation is loaded")
+    s.set_defaults(func=_cmd_play)
+
+    s = sub.add_parser(
+        "bench", help="benchmarks: step latency, screen, peers; prints a table, writes JSON"
+    )
+    s.add_argument("--quick", action="store_true", help="short run")
+    s.add_argument("--json", default=None, metavar="FILE", help="write the results as JSON")
+    s.add_argument(
+        "--plot", default=None, metavar="PNG", help="plot cost against number of obstacles"
+    )
+    s.add_argument("--no-peers", action="store_true", help="skip pink and mink")
+    s.set_defaults(func=_cmd_bench)
+    return p
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pinavoid`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args._written = []
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return int(args.func(args) or 0)
+    except PinavoidError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"pinavoid: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(file=sys.stderr)
+        written = args._written
+        if written:
+            print(
+                f"pinavoid: interrupted; {len(written)} complete file(s) were written:",
+                file=sys.stderr,
+            )
+            for p in written:
+                print(f"  {p}", file=sys.stderr)
+        else:
+            print("pinavoid: interrupted; no file was written", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

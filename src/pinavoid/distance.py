@@ -1,0 +1,461 @@
+r"""The link-frame distance screen (paper eqs. 1-7) with Coal as narrow phase.
+
+For every link capsule (centre :math:`c`, unit axis :math:`u`, half length :math:`h`,
+radius :math:`r`) and every obstacle (centre :math:`o`, bounding radius :math:`R`), the
+obstacle is first expressed in the capsule's own frame (paper eq. 1):
+
+.. math::
+
+    o_L = R_{L}^\top (o - c) = (x, y, z), \qquad z \text{ along the link axis}.
+
+The paper's slab test (eqs. 2-3), generalised to a 3-D capsule and an activation
+distance :math:`w`, rejects the pair when
+
+.. math::
+
+    |z| > h + r + R + w \quad\text{or}\quad x^2 + y^2 > (r + R + w)^2 .
+
+Both are necessary conditions for the surfaces to be within :math:`w` (the obstacle lies
+in its bounding sphere and the link in its capsule), so the screen is conservative: it
+never drops a pair that brute force finds within :math:`w`. Survivors go to Coal's exact
+distance, which also gives the witness points and the normal. The witness point on the
+link is the paper's mark point S.
+
+For :func:`min_distance` (no activation distance) the screen becomes a branch and bound:
+the exact point-to-segment lower bound
+:math:`\sqrt{\max(|z|-h,0)^2 + x^2 + y^2} - r - R` orders the pairs, and Coal is called
+in that order until the next bound exceeds the best distance found.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .errors import InvalidInput
+from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
+from .robot import Robot
+
+__all__ = [
+    "DistanceReport",
+    "DistanceScreen",
+    "PairDistance",
+    "brute_force_distances",
+    "distances",
+    "min_distance",
+]
+
+GEOMETRY_MODES = ("capsule", "mesh")
+
+
+class PairDistance(NamedTuple):
+    """Exact distance between one link and one obstacle, with witness points.
+
+    Attributes:
+        distance: surface-to-surface distance [m]; negative (penetration depth) when
+            they overlap.
+        link: link name.
+        link_index: index into ``robot.capsules``.
+        joint_id: Pinocchio id of the joint that moves the link.
+        obstacle_index: index of the obstacle in the list given.
+        point_link: witness point on the link in the world, the mark point S, shape (3,) [m].
+        point_link_local: the same point in the link's own frame, shape (3,) [m].
+        point_obstacle: witness point on the obstacle in the world, shape (3,) [m].
+        normal: unit vector in the world, from the obstacle towards the link: the
+            direction in which S gains clearance, shape (3,).
+        obstacle_velocity: the obstacle's velocity, shape (3,) [m/s].
+    """
+
+    distance: float
+    link: str
+    link_index: int
+    joint_id: int
+    obstacle_index: int
+    point_link: np.ndarray
+    point_link_local: np.ndarray
+    point_obstacle: np.ndarray
+    normal: np.ndarray
+    obstacle_velocity: np.ndarray
+
+
+class DistanceReport(NamedTuple):
+    """All pairs found within the activation distance, closest first.
+
+    Attributes:
+        pairs: tuple of :class:`PairDistance`, sorted by distance.
+        n_pairs: number of link-obstacle pairs considered (links x obstacles).
+        n_screened_out: pairs the link-frame screen rejected without a Coal call.
+        n_narrow_phase: Coal distance calls made.
+        within: the activation distance used [m].
+    """
+
+    pairs: tuple[PairDistance, ...]
+    n_pairs: int
+    n_screened_out: int
+    n_narrow_phase: int
+    within: float
+
+    @property
+    def closest(self) -> PairDistance | None:
+        """The closest pair, or ``None`` when no pair is within range."""
+        return self.pairs[0] if self.pairs else None
+
+    @property
+    def min_distance(self) -> float:
+        """The smallest distance found [m]; ``inf`` when none is within range."""
+        return self.pairs[0].distance if self.pairs else math.inf
+
+
+def _fallback_normal(axis: np.ndarray) -> np.ndarray:
+    """A unit vector perpendicular to ``axis`` (used when the normal is undefined)."""
+    helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    n = np.cross(axis, helper)
+    return n / np.linalg.norm(n)
+
+
+class DistanceScreen:
+    """Reusable screen + narrow phase for one robot (holds Coal objects, no per-call setup).
+
+    Args:
+        robot: the robot.
+        geometry: ``"capsule"`` (link capsules, default) or ``"mesh"`` (the links' real
+            collision geometry; the capsules still do the screening, which stays
+            conservative because each capsule contains its link's geometry).
+    """
+
+    def __init__(self, robot: Robot, geometry: str = "capsule"):
+        if geometry not in GEOMETRY_MODES:
+            raise InvalidInput(
+                "geometry", f"expected one of {list(GEOMETRY_MODES)}, got {geometry!r}"
+            )
+        self.robot = robot
+        self.geometry = geometry
+        caps = robot.capsules
+        self.n_links = len(caps)
+        self.joint_ids = np.array([c.joint_id for c in caps], dtype=int)
+        self.center_in_joint = np.array([c.center_in_joint for c in caps]).reshape(-1, 3)
+        self.rot_in_joint = np.array([c.rotation_in_joint for c in caps]).reshape(-1, 3, 3)
+        self.half = np.array([c.half_length for c in caps], dtype=float)
+        self.radius = np.array([c.radius for c in caps], dtype=float)
+        self._coal_caps = [coal.Capsule(c.radius, 2.0 * c.half_length) for c in caps]
+        self._req = coal.DistanceRequest()
+        self._res = coal.DistanceResult()
+        cm = robot.collision_model
+        self._mesh_geoms = [
+            [
+                (cm.geometryObjects[g].geometry, cm.geometryObjects[g].placement)
+                for g in c.geometry_ids
+            ]
+            for c in caps
+        ]
+        if geometry == "mesh":
+            for c, g in zip(caps, self._mesh_geoms, strict=True):
+                if not g:
+                    raise InvalidInput(
+                        "geometry", f"link {c.link!r} has no collision geometry for mesh mode"
+                    )
+
+    # ------------------------------------------------------------------ kinematics
+    def link_frames(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
+        """Capsule frames in the world from ``data.oMi`` (forward kinematics done).
+
+        Returns:
+            ``(centers, rotations)``, shapes (L, 3) and (L, 3, 3); rotation column 2 is
+            the capsule axis.
+        """
+        n = self.n_links
+        R_joint = np.empty((n, 3, 3))
+        p_joint = np.empty((n, 3))
+        oMi = data.oMi
+        for i, j in enumerate(self.joint_ids.tolist()):
+            M = oMi[j]
+            R_joint[i] = M.rotation
+            p_joint[i] = M.translation
+        centers = np.einsum("lij,lj->li", R_joint, self.center_in_joint) + p_joint
+        rotations = R_joint @ self.rot_in_joint
+        return centers, rotations
+
+    @staticmethod
+    def obstacle_in_link(
+        centers: np.ndarray, rotations: np.ndarray, obstacle_centers: np.ndarray
+    ) -> np.ndarray:
+        """Obstacle centres in every capsule frame (paper eq. 1), shape (L, K, 3) [m]."""
+        rel = obstacle_centers[None, :, :] - centers[:, None, :]
+        return np.einsum("lji,lkj->lki", rotations, rel)
+
+    def slab_mask(self, o_link: np.ndarray, bound_radii: np.ndarray, within: float) -> np.ndarray:
+        """Paper eqs. 2-3 in 3-D: True where a pair may be within ``within``, shape (L, K)."""
+        reach = self.radius[:, None] + bound_radii[None, :] + within
+        axial_ok = np.abs(o_link[:, :, 2]) <= self.half[:, None] + reach
+        radial_ok = o_link[:, :, 0] ** 2 + o_link[:, :, 1] ** 2 <= reach**2
+        return axial_ok & radial_ok
+
+    def lower_bounds(self, o_link: np.ndarray, bound_radii: np.ndarray) -> np.ndarray:
+        """Point-to-segment lower bound on every pair's distance, shape (L, K) [m]."""
+        dz = np.maximum(np.abs(o_link[:, :, 2]) - self.half[:, None], 0.0)
+        d_axis = np.sqrt(dz**2 + o_link[:, :, 0] ** 2 + o_link[:, :, 1] ** 2)
+        return d_axis - self.radius[:, None] - bound_radii[None, :]
+
+    # ------------------------------------------------------------------ narrow phase
+    def pair(
+        self,
+        data: pin.Data,
+        link_index: int,
+        obstacles: ObstacleSet,
+        k: int,
+        center_link: np.ndarray,
+        rot_link: np.ndarray,
+        obstacle_center: np.ndarray,
+        obstacle_velocity: np.ndarray,
+    ) -> PairDistance:
+        """Exact Coal distance between link ``link_index`` and obstacle ``k``."""
+        T_obs = coal.Transform3s(obstacles.rotations[k], obstacle_center)
+        geom_obs = obstacles.geometries[k]
+        res = self._res
+        if self.geometry == "capsule":
+            res.clear()
+            d = coal.distance(
+                self._coal_caps[link_index],
+                coal.Transform3s(rot_link, center_link),
+                geom_obs,
+                T_obs,
+                self._req,
+                res,
+            )
+            p1 = np.array(res.getNearestPoint1())
+            p2 = np.array(res.getNearestPoint2())
+            nrm = -np.array(res.normal)
+        else:
+            d = math.inf
+            oMi = data.oMi[int(self.joint_ids[link_index])]
+            for geom, placement in self._mesh_geoms[link_index]:
+                M = oMi * placement
+                res.clear()
+                di = coal.distance(
+                    geom,
+                    coal.Transform3s(M.rotation, M.translation),
+                    geom_obs,
+                    T_obs,
+                    self._req,
+                    res,
+                )
+                if di < d:
+                    d = di
+                    p1 = np.array(res.getNearestPoint1())
+                    p2 = np.array(res.getNearestPoint2())
+                    nrm = -np.array(res.normal)
+        nn = float(np.linalg.norm(nrm))
+        if not (nn > 1e-9 and math.isfinite(nn)):
+            diff = p1 - p2
+            nd = float(np.linalg.norm(diff))
+            nrm = diff / nd if nd > 1e-9 else _fallback_normal(rot_link[:, 2])
+        else:
+            nrm = nrm / nn
+        cap = self.robot.capsules[link_index]
+        oMf = data.oMf[cap.frame_id] if len(data.oMf) > cap.frame_id else None
+        if oMf is None:
+            local = p1.copy()
+        else:
+            local = oMf.actInv(p1)
+        return PairDistance(
+            float(d),
+            cap.link,
+            link_index,
+            cap.joint_id,
+            k,
+            p1,
+            local,
+            p2,
+            nrm,
+            np.array(obstacle_velocity, dtype=float),
+        )
+
+    # ------------------------------------------------------------------ queries
+    def compute(
+        self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float
+    ) -> DistanceReport:
+        """All pairs within ``within`` [m] at the kinematic state in ``data``.
+
+        ``data`` must hold forward kinematics and frame placements for the configuration
+        (``pin.forwardKinematics`` + ``pin.updateFramePlacements``).
+        """
+        n_obs = len(obstacles)
+        n_pairs = self.n_links * n_obs
+        if n_pairs == 0:
+            return DistanceReport((), 0, 0, 0, within)
+        centers, rotations = self.link_frames(data)
+        pos = obstacles.positions(t)
+        o_link = self.obstacle_in_link(centers, rotations, pos)
+        mask = self.slab_mask(o_link, obstacles.bounding_radii, within)
+        li, ki = np.nonzero(mask)
+        vel = obstacles.velocities(t)
+        pairs = []
+        for link_index, k in zip(li.tolist(), ki.tolist(), strict=True):
+            pd = self.pair(
+                data,
+                link_index,
+                obstacles,
+                k,
+                centers[link_index],
+                rotations[link_index],
+                pos[k],
+                vel[k],
+            )
+            if pd.distance <= within:
+                pairs.append(pd)
+        pairs.sort(key=lambda p: p.distance)
+        return DistanceReport(tuple(pairs), n_pairs, n_pairs - len(li), len(li), within)
+
+    def closest(
+        self, data: pin.Data, obstacles: ObstacleSet, t: float
+    ) -> tuple[PairDistance | None, int]:
+        """The closest pair by branch and bound, and the number of Coal calls it took."""
+        if self.n_links == 0 or len(obstacles) == 0:
+            return None, 0
+        centers, rotations = self.link_frames(data)
+        pos = obstacles.positions(t)
+        o_link = self.obstacle_in_link(centers, rotations, pos)
+        lb = self.lower_bounds(o_link, obstacles.bounding_radii)
+        order = np.argsort(lb, axis=None)
+        vel = obstacles.velocities(t)
+        best: PairDistance | None = None
+        calls = 0
+        n_obs = len(obstacles)
+        flat = lb.reshape(-1)
+        for idx in order.tolist():
+            if best is not None and flat[idx] > best.distance:
+                break
+            link_index, k = divmod(idx, n_obs)
+            pd = self.pair(
+                data,
+                link_index,
+                obstacles,
+                k,
+                centers[link_index],
+                rotations[link_index],
+                pos[k],
+                vel[k],
+            )
+            calls += 1
+            if best is None or pd.distance < best.distance:
+                best = pd
+        return best, calls
+
+
+def _prepare(robot: Robot, q, obstacles, t: float):
+    q = robot.check_q(q)
+    obs = as_obstacle_set(obstacles)
+    try:
+        t = float(t)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput("t", f"expected a time in seconds, got {t!r}") from exc
+    if not math.isfinite(t):
+        raise InvalidInput("t", f"must be finite, got {t}")
+    data = robot.data
+    pin.forwardKinematics(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    return data, obs, t
+
+
+def distances(
+    robot: Robot,
+    q,
+    obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None,
+    t: float = 0.0,
+    within: float = 0.05,
+    geometry: str = "capsule",
+) -> DistanceReport:
+    """Every link-obstacle pair within ``within`` [m] at configuration ``q`` and time ``t``.
+
+    Args:
+        robot: the robot.
+        q: configuration, shape (nq,).
+        obstacles: obstacles (a list, one obstacle, or an :class:`ObstacleSet`).
+        t: time [s] at which moving obstacles are placed.
+        within: activation distance [m], >= 0 (``inf`` for every pair).
+        geometry: ``"capsule"`` or ``"mesh"`` (see :class:`DistanceScreen`).
+
+    Returns:
+        A :class:`DistanceReport`, closest pair first, with the screen's counts.
+    """
+    within = float(within)
+    if not (within >= 0) or math.isnan(within):
+        raise InvalidInput("within", f"must be >= 0, got {within}")
+    data, obs, t = _prepare(robot, q, obstacles, t)
+    return DistanceScreen(robot, geometry).compute(data, obs, t, within)
+
+
+def min_distance(
+    robot: Robot,
+    q,
+    obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None,
+    t: float = 0.0,
+    geometry: str = "capsule",
+) -> PairDistance | None:
+    """The closest link-obstacle pair at ``q`` and ``t`` (``None`` without obstacles).
+
+    Exact: the screen's lower bounds only decide the order of Coal calls and when to stop.
+    """
+    data, obs, t = _prepare(robot, q, obstacles, t)
+    return DistanceScreen(robot, geometry).closest(data, obs, t)[0]
+
+
+def brute_force_distances(
+    robot: Robot,
+    q,
+    obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None,
+    t: float = 0.0,
+    geometry: str = "capsule",
+) -> np.ndarray:
+    """Reference: Coal distance of every link-obstacle pair, no screening, shape (L, K) [m].
+
+    Geometry is placed through Pinocchio's own ``updateGeometryPlacements`` (capsule mode:
+    a geometry model of the link capsules built here), independently of the screen's
+    vectorised frames.
+    """
+    data, obs, t = _prepare(robot, q, obstacles, t)
+    n_links = len(robot.capsules)
+    out = np.full((n_links, len(obs)), math.inf)
+    if geometry == "capsule":
+        gm = pin.GeometryModel()
+        for cap in robot.capsules:
+            R = cap.rotation_in_joint
+            gm.addGeometryObject(
+                pin.GeometryObject(
+                    f"{cap.link}_capsule",
+                    cap.joint_id,
+                    pin.SE3(R, cap.center_in_joint),
+                    coal.Capsule(cap.radius, 2 * cap.half_length),
+                )
+            )
+        groups = [[i] for i in range(n_links)]
+    elif geometry == "mesh":
+        gm = robot.collision_model
+        groups = [list(c.geometry_ids) for c in robot.capsules]
+    else:
+        raise InvalidInput("geometry", f"expected one of {list(GEOMETRY_MODES)}, got {geometry!r}")
+    gd = gm.createData()
+    pin.updateGeometryPlacements(robot.model, data, gm, gd)
+    pos = obs.positions(t)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    for li, gids in enumerate(groups):
+        for k in range(len(obs)):
+            T_obs = coal.Transform3s(obs.rotations[k], pos[k])
+            for g in gids:
+                M = gd.oMg[g]
+                res.clear()
+                d = coal.distance(
+                    gm.geometryObjects[g].geometry,
+                    coal.Transform3s(M.rotation, M.translation),
+                    obs.geometries[k],
+                    T_obs,
+                    req,
+                    res,
+                )
+                out[li, k] = min(out[li, k], d)
+    return out

@@ -1,0 +1,133 @@
+"""The exception hierarchy: one base class, subclasses that carry their data.
+
+Every error pinavoid raises on bad input is a :class:`PinavoidError`; the CLI turns
+it into one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+
+def _choices(valid: Iterable[str], limit: int = 40) -> str:
+    names = list(valid)
+    shown = ", ".join(repr(n) for n in names[:limit])
+    if len(names) > limit:
+        shown += f", ... ({len(names) - limit} more)"
+    return f"[{shown}]"
+
+
+class PinavoidError(Exception):
+    """Base class of every error pinavoid raises on bad input or bad state."""
+
+
+class InvalidInput(PinavoidError, ValueError):
+    """A value is of the wrong shape, not finite, or out of its valid range.
+
+    Attributes:
+        name: the offending argument or key path, e.g. ``"q"`` or ``"obstacles[0].radius"``.
+        reason: what was expected.
+    """
+
+    def __init__(self, name: str, reason: str):
+        self.name = name
+        self.reason = reason
+        super().__init__(f"{name}: {reason}")
+
+
+class RobotNotFound(PinavoidError):
+    """A robot source is neither a readable URDF path nor a known robot name.
+
+    Attributes:
+        source: what was asked for.
+        known: the robot names that can be loaded by name.
+    """
+
+    def __init__(self, source: str, known: Sequence[str]):
+        self.source = source
+        self.known = tuple(known)
+        super().__init__(
+            f"robot {source!r} is not a URDF file nor a known robot name; "
+            f"known names: {_choices(self.known, limit=200)}"
+        )
+
+
+class URDFError(PinavoidError):
+    """A URDF file could not be read or parsed, or describes no usable arm.
+
+    Attributes:
+        path: the URDF file.
+        reason: what went wrong (with the parser's line where it gave one).
+    """
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"URDF {self.path}: {reason}")
+
+
+class FrameNotFound(PinavoidError):
+    """A frame (or link) name is not in the model.
+
+    Attributes:
+        frame: the name asked for.
+        valid: the names that exist.
+    """
+
+    def __init__(self, frame: str, valid: Sequence[str], what: str = "frame"):
+        self.frame = frame
+        self.valid = tuple(valid)
+        super().__init__(f"{what} {frame!r} not in {_choices(self.valid)}")
+
+
+class ConfigurationError(InvalidInput):
+    """A configuration vector has the wrong size or non-finite entries."""
+
+
+class ScenarioError(PinavoidError):
+    """A scenario file is unreadable or does not follow the documented format.
+
+    Attributes:
+        path: the scenario file (or ``"<dict>"``).
+        key: the key path inside it, e.g. ``"obstacles[1].radius"``.
+        reason: what was expected.
+    """
+
+    def __init__(self, path: str, key: str, reason: str):
+        self.path = str(path)
+        self.key = key
+        self.reason = reason
+        where = f" at {key}" if key else ""
+        super().__init__(f"scenario {self.path}{where}: {reason}")
+
+
+class RunFileError(PinavoidError):
+    """A file is not a complete pinavoid run (truncated, foreign or from another version).
+
+    Attributes:
+        path: the file.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"run file {self.path}: {reason}")
+
+
+class OutputError(PinavoidError):
+    """An output file or directory cannot be written.
+
+    Attributes:
+        path: the path.
+        reason: the operating system's reason.
+    """
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"cannot write {self.path}: {reason}")
+
+
+class ViewerError(PinavoidError):
+    """The Meshcat viewer could not be started or reached."""

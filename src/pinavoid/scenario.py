@@ -1,0 +1,349 @@
+"""Scenario files (TOML): robot, initial configuration, task, obstacles, solver options, variants.
+
+A scenario is read with the standard library (``tomllib``) and checked key by key: an
+unknown key or a value of the wrong type is a :class:`~pinavoid.errors.ScenarioError`
+that names the key path (``obstacles[1].radius``). The format is documented in the
+README; the paper's three scenarios ship in ``pinavoid/scenarios/``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import PinavoidError, ScenarioError
+from .obstacles import Box, Capsule, Obstacle, Sphere, make_motion
+from .robot import Robot, load_robot
+from .simulate import Task
+from .solver import SolverOptions
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Scenario", "load_scenario", "paper_scenarios", "shipped_scenarios"]
+
+_NUM = (int, float)
+
+
+def _check(path: str, key: str, value: Any, kind: str) -> Any:
+    """Check one value's type; returns it converted (floats, float lists)."""
+
+    def fail(expected: str):
+        raise ScenarioError(path, key, f"expected {expected}, got {type(value).__name__} {value!r}")
+
+    if kind == "str":
+        if not isinstance(value, str):
+            fail("a string")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            fail("true or false")
+        return value
+    if kind == "float":
+        if isinstance(value, bool) or not isinstance(value, _NUM):
+            fail("a number")
+        if not math.isfinite(float(value)):
+            fail("a finite number")
+        return float(value)
+    if kind == "float?":
+        return None if value is None else _check(path, key, value, "float")
+    if kind == "vec":
+        if not isinstance(value, list) or not all(
+            isinstance(v, _NUM) and not isinstance(v, bool) for v in value
+        ):
+            fail("a list of numbers")
+        if not all(math.isfinite(float(v)) for v in value):
+            fail("finite numbers")
+        return [float(v) for v in value]
+    if kind == "strs":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            fail("a list of strings")
+        return list(value)
+    if kind == "matrix":
+        if not isinstance(value, list) or not all(isinstance(r, list) for r in value):
+            fail("a list of lists of numbers")
+        return [_check(path, f"{key}[{i}]", r, "vec") for i, r in enumerate(value)]
+    if kind == "table":
+        if not isinstance(value, dict):
+            fail("a table")
+        return value
+    raise AssertionError(kind)  # pragma: no cover - programming error
+
+
+def _table(
+    path: str, key: str, value: Any, schema: dict[str, str], required: tuple[str, ...] = ()
+) -> dict:
+    """Check a table against ``schema`` (key -> kind); unknown keys are errors."""
+    _check(path, key, value, "table")
+    out = {}
+    prefix = f"{key}." if key else ""
+    for k, v in value.items():
+        if k not in schema:
+            raise ScenarioError(path, f"{prefix}{k}", f"unknown key; valid keys: {sorted(schema)}")
+        out[k] = _check(path, f"{prefix}{k}", v, schema[k])
+    for k in required:
+        if k not in out:
+            raise ScenarioError(path, f"{prefix}{k}", "required key is missing")
+    return out
+
+
+_TOP = {
+    "name": "str",
+    "description": "str",
+    "q0": "vec",
+    "q0_deg": "vec",
+    "robot": "table",
+    "task": "table",
+    "obstacles": "tables",
+    "solver": "table",
+    "variants": "table",
+}
+_ROBOT = {"source": "str", "ee_frame": "str", "package_dirs": "strs", "locked_joints": "strs"}
+_TASK = {
+    "kind": "str",
+    "velocity": "vec",
+    "waypoints": "table",
+    "duration": "float",
+    "dt": "float",
+    "feedback_gain": "float",
+    "enforce_position_limits": "bool",
+}
+_WAYPOINTS = {"times": "vec", "points": "matrix"}
+_OBSTACLE = {
+    "shape": "str",
+    "name": "str",
+    "radius": "float",
+    "length": "float",
+    "axis": "vec",
+    "size": "vec",
+    "rotation": "matrix",
+    "center": "vec",
+    "velocity": "vec",
+    "waypoints": "table",
+}
+_SHAPE_KEYS = {
+    "sphere": {"radius"},
+    "capsule": {"radius", "length", "axis"},
+    "box": {"size", "rotation"},
+}
+
+
+def _solver_schema() -> dict[str, str]:
+    kinds = {}
+    for f in fields(SolverOptions):
+        default = f.default
+        if isinstance(default, bool):
+            kinds[f.name] = "bool"
+        elif isinstance(default, str):
+            kinds[f.name] = "str"
+        elif default is None:
+            kinds[f.name] = "float?"
+        else:
+            kinds[f.name] = "float"
+    return kinds
+
+
+@dataclass
+class Scenario:
+    """A parsed scenario.
+
+    Attributes:
+        name: scenario name (file stem by default).
+        description: free text.
+        path: the file it came from.
+        robot_spec: :func:`pinavoid.load_robot` keyword arguments.
+        q0: initial configuration [rad], or ``None`` for the robot's reference one.
+        task: the :class:`~pinavoid.simulate.Task`.
+        obstacles: the obstacles.
+        solver: base solver options.
+        variants: variant name -> solver options (base options with the variant's
+            overrides); ``{"default": solver}`` when the file has no variants.
+    """
+
+    name: str
+    description: str
+    path: str
+    robot_spec: dict
+    q0: np.ndarray | None
+    task: Task
+    obstacles: list[Obstacle]
+    solver: SolverOptions
+    variants: dict[str, SolverOptions] = field(default_factory=dict)
+
+    def load_robot(self) -> Robot:
+        """Load the scenario's robot."""
+        return load_robot(**self.robot_spec)
+
+    def initial_q(self, robot: Robot) -> np.ndarray:
+        """The initial configuration, checked against the robot."""
+        return robot.check_q(robot.q0 if self.q0 is None else self.q0, "q0")
+
+
+def _obstacle(path: str, key: str, d: dict) -> Obstacle:
+    if not isinstance(d, dict):
+        raise ScenarioError(path, key, f"expected a table, got {type(d).__name__}")
+    t = _table(path, key, d, _OBSTACLE, required=("shape",))
+    shape = t["shape"]
+    if shape not in _SHAPE_KEYS:
+        raise ScenarioError(
+            path, f"{key}.shape", f"expected one of {sorted(_SHAPE_KEYS)}, got {shape!r}"
+        )
+    for k in ("radius", "length", "axis", "size", "rotation"):
+        if k in t and k not in _SHAPE_KEYS[shape]:
+            raise ScenarioError(path, f"{key}.{k}", f"not a parameter of a {shape}")
+    waypoints = None
+    if "waypoints" in t:
+        w = _table(
+            path, f"{key}.waypoints", t["waypoints"], _WAYPOINTS, required=("times", "points")
+        )
+        waypoints = (w["times"], w["points"])
+    try:
+        motion = make_motion(t.get("center"), t.get("velocity"), waypoints)
+        name = t.get("name", f"obstacle{key[key.find('[') + 1 : -1]}")
+        if shape == "sphere":
+            if "radius" not in t:
+                raise ScenarioError(path, f"{key}.radius", "required key is missing")
+            return Sphere(radius=t["radius"], motion=motion, name=name)
+        if shape == "capsule":
+            for k in ("radius", "length"):
+                if k not in t:
+                    raise ScenarioError(path, f"{key}.{k}", "required key is missing")
+            return Capsule(
+                radius=t["radius"],
+                length=t["length"],
+                axis=t.get("axis", (0, 0, 1)),
+                motion=motion,
+                name=name,
+            )
+        if "size" not in t:
+            raise ScenarioError(path, f"{key}.size", "required key is missing")
+        return Box(size=t["size"], rotation=t.get("rotation"), motion=motion, name=name)
+    except ScenarioError:
+        raise
+    except PinavoidError as exc:
+        sub = getattr(exc, "name", "")
+        raise ScenarioError(
+            path, f"{key}.{sub}" if sub else key, getattr(exc, "reason", str(exc))
+        ) from exc
+
+
+def _options(path: str, key: str, d: dict, base: SolverOptions | None = None) -> SolverOptions:
+    t = _table(path, key, d, _solver_schema())
+    try:
+        return base.replace(**t) if base is not None else SolverOptions(**t)
+    except PinavoidError as exc:
+        sub = getattr(exc, "name", "options").split(".", 1)[-1]
+        raise ScenarioError(path, f"{key}.{sub}", getattr(exc, "reason", str(exc))) from exc
+
+
+def parse_scenario(
+    data: dict, path: str = "<dict>", base_dir: str | os.PathLike | None = None
+) -> Scenario:
+    """Build a :class:`Scenario` from an already-parsed TOML document.
+
+    Args:
+        data: the document.
+        path: its name for messages.
+        base_dir: folder against which relative robot paths and package_dirs resolve.
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(path, "", "a scenario must be a TOML table")
+    for k in data:
+        if k not in _TOP:
+            raise ScenarioError(path, k, f"unknown key; valid keys: {sorted(_TOP)}")
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    name = _check(path, "name", data.get("name", Path(path).stem), "str")
+    description = _check(path, "description", data.get("description", ""), "str")
+    if "robot" not in data:
+        raise ScenarioError(path, "robot", "required table is missing")
+    r = _table(path, "robot", data["robot"], _ROBOT, required=("source",))
+    source = r["source"]
+    if source.lower().endswith((".urdf", ".xml")) or os.path.sep in source or "/" in source:
+        cand = Path(source)
+        source = str(cand if cand.is_absolute() else (base / cand))
+    robot_spec = {
+        "source": source,
+        "ee_frame": r.get("ee_frame"),
+        "package_dirs": [
+            str(p if Path(p).is_absolute() else base / p) for p in r.get("package_dirs", [])
+        ],
+    }
+    if "locked_joints" in r:
+        robot_spec["locked_joints"] = r["locked_joints"]
+    if "q0" in data and "q0_deg" in data:
+        raise ScenarioError(path, "q0_deg", "give q0 (rad) or q0_deg, not both")
+    q0 = None
+    if "q0" in data:
+        q0 = np.array(_check(path, "q0", data["q0"], "vec"))
+    elif "q0_deg" in data:
+        q0 = np.deg2rad(_check(path, "q0_deg", data["q0_deg"], "vec"))
+    if "task" not in data:
+        raise ScenarioError(path, "task", "required table is missing")
+    tk = _table(path, "task", data["task"], _TASK, required=("kind", "duration"))
+    if "waypoints" in tk:
+        w = _table(
+            path, "task.waypoints", tk["waypoints"], _WAYPOINTS, required=("times", "points")
+        )
+        tk["waypoints"] = (w["times"], w["points"])
+    try:
+        task = Task(**tk)
+    except PinavoidError as exc:
+        sub = getattr(exc, "name", "task").split(".", 1)[-1]
+        raise ScenarioError(path, f"task.{sub}", getattr(exc, "reason", str(exc))) from exc
+    obs_raw = data.get("obstacles", [])
+    if not isinstance(obs_raw, list):
+        raise ScenarioError(path, "obstacles", "expected an array of tables ([[obstacles]])")
+    obstacles = [_obstacle(path, f"obstacles[{i}]", o) for i, o in enumerate(obs_raw)]
+    solver = _options(path, "solver", data.get("solver", {}))
+    variants: dict[str, SolverOptions] = {}
+    vt = _check(path, "variants", data.get("variants", {}), "table")
+    for vname, vdata in vt.items():
+        v = _table(path, f"variants.{vname}", vdata, {"solver": "table", "description": "str"})
+        variants[vname] = _options(path, f"variants.{vname}.solver", v.get("solver", {}), solver)
+    if not variants:
+        variants = {"default": solver}
+    return Scenario(name, description, path, robot_spec, q0, task, obstacles, solver, variants)
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and check a scenario file.
+
+    Raises:
+        ScenarioError: unreadable, not TOML, or not following the format (names the key).
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(str(p), "", f"cannot be read ({exc.strerror or exc})") from exc
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(str(p), "", f"not UTF-8 text ({exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(str(p), "", f"not valid TOML: {exc}") from exc
+    return parse_scenario(data, str(p), p.parent)
+
+
+def shipped_scenarios() -> dict[str, Path]:
+    """Scenario files shipped with pinavoid: name -> path."""
+    here = Path(__file__).resolve().parent / "scenarios"
+    return {p.stem: p for p in sorted(here.glob("*.toml"))}
+
+
+#: The paper's three scenarios, in the paper's order.
+PAPER_SCENARIOS = ("paper_static_obstacle", "paper_singularity", "paper_moving_obstacle")
+
+
+def paper_scenarios() -> list[Path]:
+    """Paths of the paper's three scenario files."""
+    shipped = shipped_scenarios()
+    return [shipped[n] for n in PAPER_SCENARIOS]

@@ -1,0 +1,305 @@
+r"""Kinematic simulation: integrate the solver's joint velocity along a task, record a run.
+
+At each step :math:`t_i = i\,\Delta t` the commanded task velocity is
+
+.. math::
+
+    \dot x_{cmd} = \dot x_{ref}(t_i) + K\,(x_{ref}(t_i) - x(q_i)),
+
+(:math:`K = 0` is the paper's open loop), the solver returns :math:`\dot q_i`, and
+:math:`q_{i+1} = \mathrm{integrate}(q_i, \dot q_i \Delta t)` (``pin.integrate``), clamped
+to the URDF position limits when ``enforce_position_limits`` is on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ._validate import finite_vector, positive
+from .errors import InvalidInput
+from .obstacles import Obstacle, ObstacleSet, as_obstacle_set, obstacle_to_dict
+from .robot import Robot
+from .solver import MODES, TASK_KINDS, AvoidanceSolver, SolverOptions
+from .trajectory import Trajectory
+
+__all__ = ["Task", "simulate", "summarize"]
+
+
+@dataclass(frozen=True)
+class Task:
+    """An end-effector task: a reference that moves at a constant velocity or through waypoints.
+
+    Attributes:
+        kind: ``"planar"`` (x, y), ``"position"`` (x, y, z) or ``"pose"`` (position and
+            orientation; the velocity is a twist (v, ω) in world axes).
+        velocity: constant reference velocity, shape (m,) [m/s, rad/s]; zeros if omitted.
+        duration: simulated time [s], > 0.
+        dt: time step [s], > 0.
+        feedback_gain: K [1/s], >= 0 (0: open loop, as in the paper).
+        waypoints: optional ``(times, points)`` piecewise-linear reference path for the
+            position (times [s] from 0, points shape (W, 2 or 3) [m]); replaces the
+            linear part of ``velocity``.
+        enforce_position_limits: clamp the configuration to the URDF limits.
+    """
+
+    kind: str = "planar"
+    velocity: Any = None
+    duration: float = 1.0
+    dt: float = 1e-3
+    feedback_gain: float = 0.0
+    waypoints: Any = None
+    enforce_position_limits: bool = True
+    _v: np.ndarray = field(init=False, repr=False, compare=False)
+    _wp: tuple | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        if self.kind not in TASK_KINDS:
+            raise InvalidInput(
+                "task.kind", f"expected one of {list(TASK_KINDS)}, got {self.kind!r}"
+            )
+        m = len(TASK_KINDS[self.kind])
+        v = (
+            np.zeros(m)
+            if self.velocity is None
+            else finite_vector("task.velocity", self.velocity, m)
+        )
+        object.__setattr__(self, "_v", v)
+        positive("task.duration", self.duration)
+        positive("task.dt", self.dt)
+        positive("task.feedback_gain", self.feedback_gain, allow_zero=True)
+        if self.dt > self.duration:
+            raise InvalidInput("task.dt", f"must be <= duration ({self.duration}), got {self.dt}")
+        wp = None
+        if self.waypoints is not None:
+            try:
+                times, points = self.waypoints
+            except (TypeError, ValueError) as exc:
+                raise InvalidInput("task.waypoints", "expected (times, points)") from exc
+            times = finite_vector("task.waypoints.times", times)
+            pts = np.array(points, dtype=float)
+            dim = 2 if self.kind == "planar" else 3
+            if pts.ndim != 2 or pts.shape != (times.size, dim):
+                raise InvalidInput(
+                    "task.waypoints.points",
+                    f"expected shape ({times.size}, {dim}), got {pts.shape}",
+                )
+            if not np.all(np.isfinite(pts)):
+                raise InvalidInput("task.waypoints.points", "must be finite")
+            if times.size < 1 or np.any(np.diff(times) <= 0):
+                raise InvalidInput(
+                    "task.waypoints.times", "must be strictly increasing, at least one"
+                )
+            wp = (times, pts)
+        object.__setattr__(self, "_wp", wp)
+
+    @property
+    def dim(self) -> int:
+        """Task dimension m."""
+        return len(TASK_KINDS[self.kind])
+
+    @property
+    def steps(self) -> int:
+        """Number of integration steps."""
+        return round(self.duration / self.dt)
+
+    def reference(
+        self, t: float, x0: np.ndarray, R0: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference at ``t``: position (3,), orientation (3, 3) and velocity (m,)."""
+        v = self._v
+        p_dim = 2 if self.kind == "planar" else 3
+        vel = v.copy()
+        if self._wp is not None:
+            times, pts = self._wp
+            pos = np.array([np.interp(t, times, pts[:, k]) for k in range(p_dim)])
+            if times.size >= 2 and times[0] <= t < times[-1]:
+                i = int(np.searchsorted(times, t, side="right")) - 1
+                vel[:p_dim] = (pts[i + 1] - pts[i]) / (times[i + 1] - times[i])
+            else:
+                vel[:p_dim] = 0.0
+            x_ref = x0.copy()
+            x_ref[:p_dim] = pos
+        else:
+            x_ref = x0.copy()
+            x_ref[:p_dim] = x0[:p_dim] + v[:p_dim] * t
+        R_ref = pin.exp3(v[3:6] * t) @ R0 if self.kind == "pose" else R0
+        return x_ref, R_ref, vel
+
+    def to_dict(self) -> dict:
+        """JSON-able description."""
+        d = {
+            "kind": self.kind,
+            "velocity": self._v.tolist(),
+            "duration": float(self.duration),
+            "dt": float(self.dt),
+            "feedback_gain": float(self.feedback_gain),
+            "enforce_position_limits": bool(self.enforce_position_limits),
+        }
+        if self._wp is not None:
+            d["waypoints"] = {"times": self._wp[0].tolist(), "points": self._wp[1].tolist()}
+        return d
+
+
+def summarize(traj: Trajectory) -> dict:
+    """Summary metrics of a run (what ``summary.json`` holds per run).
+
+    Returns:
+        dict with ``min_clearance_m``, ``collided``, ``min_sigma``, ``max_joint_speed``
+        [rad/s], ``max_tracking_error_m``, ``final_tracking_error_m``, ``duration_s``,
+        ``steps`` and the fraction of steps in each mode.
+    """
+    s = traj.series
+    clearance = s["clearance"]
+    err = np.linalg.norm(s["ee"] - s["ee_ref"], axis=1)
+    modes = s["mode"].astype(int)
+    frac = {name: float(np.mean(modes == i)) for i, name in enumerate(MODES)}
+    min_clear = float(np.min(clearance)) if clearance.size else math.inf
+    return {
+        "min_clearance_m": min_clear,
+        "collided": bool(min_clear < 0.0),
+        "min_sigma": float(np.min(s["sigma_min"])),
+        "max_joint_speed": float(np.max(np.abs(s["dq"]))),
+        "max_tracking_error_m": float(np.max(err)),
+        "final_tracking_error_m": float(err[-1]),
+        "duration_s": float(s["t"][-1] - s["t"][0]),
+        "steps": int(len(s["t"]) - 1),
+        "mode_fraction": frac,
+    }
+
+
+def simulate(
+    robot: Robot,
+    task: Task,
+    q0,
+    obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None = None,
+    options: SolverOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+    meta: dict | None = None,
+) -> Trajectory:
+    """Integrate the solver along ``task`` from ``q0`` and record every step.
+
+    Args:
+        robot: the robot.
+        task: the :class:`Task`.
+        q0: initial configuration, shape (nq,).
+        obstacles: obstacles.
+        options: solver options (defaults if omitted).
+        progress: called with the fraction done (0..1) about 20 times per run.
+        meta: extra metadata stored in the run (``scenario``, ``variant``, ...).
+
+    Returns:
+        The :class:`~pinavoid.trajectory.Trajectory`, with ``meta["summary"]`` filled in.
+    """
+    if not isinstance(task, Task):
+        raise InvalidInput("task", f"expected a Task, got {type(task).__name__}")
+    q = robot.check_q(q0, "q0")
+    obs = as_obstacle_set(obstacles)
+    options = options if options is not None else SolverOptions()
+    solver = AvoidanceSolver(robot, task.kind, options)
+    model, data = robot.model, solver.data
+    n = task.steps
+    k_obs = len(obs)
+    dt = task.dt
+    rec = {
+        "t": np.zeros(n + 1),
+        "q": np.zeros((n + 1, robot.nq)),
+        "dq": np.zeros((n + 1, robot.nv)),
+        "ee": np.zeros((n + 1, 3)),
+        "ee_ref": np.zeros((n + 1, 3)),
+        "clearance": np.full(n + 1, math.inf),
+        "link_index": np.full(n + 1, -1, dtype=np.int32),
+        "obstacle_index": np.full(n + 1, -1, dtype=np.int32),
+        "point_s": np.full((n + 1, 3), np.nan),
+        "point_obstacle": np.full((n + 1, 3), np.nan),
+        "sigma_min": np.zeros(n + 1),
+        "damping": np.zeros(n + 1),
+        "gain_a": np.zeros(n + 1),
+        "gain_b": np.zeros(n + 1),
+        "mode": np.zeros(n + 1, dtype=np.int8),
+        "obstacle_pos": np.zeros((n + 1, k_obs, 3)),
+    }
+    lo, hi = robot.position_limits
+    clamp = task.enforce_position_limits and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+    fid = robot.ee_frame_id
+    pin.forwardKinematics(model, data, q)
+    M0 = pin.updateFramePlacement(model, data, fid)
+    x0, R0 = M0.translation.copy(), M0.rotation.copy()
+    K = task.feedback_gain
+    p_dim = 2 if task.kind == "planar" else 3
+    mode_code = {name: i for i, name in enumerate(MODES)}
+    report_every = max(1, (n + 1) // 20)
+    wall0 = time.perf_counter()
+    for i in range(n + 1):
+        t = i * dt
+        x_ref, R_ref, v_ref = task.reference(t, x0, R0)
+        xdot = v_ref.copy()
+        # the solver's step computes kinematics into `data`; read the state after it
+        res = solver._step(
+            q,
+            xdot if K == 0 else _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, task.kind),
+            obs,
+            t,
+        )
+        dq, diag = res
+        M = data.oMf[fid]
+        rec["t"][i] = t
+        rec["q"][i] = q
+        rec["dq"][i] = dq
+        rec["ee"][i] = M.translation
+        rec["ee_ref"][i] = x_ref
+        rec["sigma_min"][i] = diag.sigma_min
+        rec["damping"][i] = diag.damping
+        rec["gain_a"][i] = diag.gain_a
+        rec["gain_b"][i] = diag.gain_b
+        rec["mode"][i] = mode_code[diag.mode]
+        if k_obs:
+            rec["obstacle_pos"][i] = obs.positions(t)
+            pair = diag.closest
+            if pair is None:
+                pin.updateFramePlacements(model, data)
+                pair, _ = solver.screen.closest(data, obs, t)
+            if pair is not None:
+                rec["clearance"][i] = pair.distance
+                rec["link_index"][i] = pair.link_index
+                rec["obstacle_index"][i] = pair.obstacle_index
+                rec["point_s"][i] = pair.point_link
+                rec["point_obstacle"][i] = pair.point_obstacle
+        if i < n:
+            q = pin.integrate(model, q, dq * dt)
+            if clamp:
+                q = np.clip(q, lo, hi)
+        if progress is not None and (i % report_every == 0 or i == n):
+            progress(i / n if n else 1.0)
+    wall = time.perf_counter() - wall0
+    traj = Trajectory(rec, {})
+    traj.meta = {
+        "robot": robot.spec,
+        "robot_name": robot.name,
+        "ee_frame": robot.ee_frame,
+        "task": task.to_dict(),
+        "q0": np.asarray(q0, dtype=float).tolist(),
+        "obstacles": [obstacle_to_dict(o) for o in obs],
+        "options": options.to_dict(),
+        **(meta or {}),
+    }
+    summary = summarize(traj)
+    summary["wall_time_s"] = wall
+    traj.meta["summary"] = summary
+    return traj
+
+
+def _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, kind) -> np.ndarray:
+    """Closed-loop command: reference velocity plus K times the pose error."""
+    M = solver.robot.frame_placement(q)
+    out = xdot.copy()
+    out[:p_dim] += K * (x_ref[:p_dim] - M.translation[:p_dim])
+    if kind == "pose":
+        out[3:6] += K * pin.log3(R_ref @ M.rotation.T)
+    return out

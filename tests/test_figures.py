@@ -1,0 +1,359 @@
+"""Figures from recorded runs: headless, written atomically, and drawing the run's own data."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from pinavoid import InvalidInput, load_robot
+from pinavoid.distance import min_distance
+from pinavoid.obstacles import Box, Sphere, obstacle_to_dict
+from pinavoid.trajectory import SERIES, Trajectory
+from pinavoid.viz.figures import (
+    plot_clearance,
+    plot_joint_velocities,
+    plot_locus,
+    plot_sigma_min,
+    scenario_figures,
+)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+OPTIONS = {"d1": 0.03, "d2": 0.015, "sigma0": 0.02}
+
+
+def synthetic_run(
+    robot, q0, q1, obstacles, *, kind, scenario, variant, duration=5.0, n=81, rows=slice(0, 2)
+):
+    """A run with q moving linearly from q0 to q1, every series computed from the model."""
+    t = np.linspace(0.0, duration, n)
+    s = (t / duration)[:, None]
+    q = (1 - s) * np.asarray(q0) + s * np.asarray(q1)
+    dq = np.gradient(q, t, axis=0)
+    ee = np.array([robot.ee_position(qi) for qi in q])
+    ee_ref = ee + np.array([0.002, -0.001, 0.0])
+    clearance = np.full(n, np.inf)
+    link_index = np.full(n, -1)
+    obstacle_index = np.full(n, -1)
+    point_s = np.full((n, 3), np.nan)
+    point_obstacle = np.full((n, 3), np.nan)
+    obstacle_pos = np.zeros((n, len(obstacles), 3))
+    sigma = np.empty(n)
+    for i, (ti, qi) in enumerate(zip(t, q, strict=True)):
+        obstacle_pos[i] = [o.position(ti) for o in obstacles]
+        pair = min_distance(robot, qi, obstacles, ti)
+        if pair is not None:
+            clearance[i] = pair.distance
+            link_index[i] = pair.link_index
+            obstacle_index[i] = pair.obstacle_index
+            point_s[i] = pair.point_link
+            point_obstacle[i] = pair.point_obstacle
+        sigma[i] = np.linalg.svd(robot.frame_jacobian(qi)[rows], compute_uv=False).min()
+    mode = np.where(clearance < OPTIONS["d1"], 1, 0)
+    series = {
+        "t": t,
+        "q": q,
+        "dq": dq,
+        "ee": ee,
+        "ee_ref": ee_ref,
+        "clearance": clearance,
+        "link_index": link_index,
+        "obstacle_index": obstacle_index,
+        "point_s": point_s,
+        "point_obstacle": point_obstacle,
+        "sigma_min": sigma,
+        "damping": np.zeros(n),
+        "gain_a": np.zeros(n),
+        "gain_b": np.zeros(n),
+        "mode": mode,
+        "obstacle_pos": obstacle_pos,
+    }
+    assert set(series) == set(SERIES)
+    meta = {
+        "robot": robot.spec,
+        "task": {"kind": kind},
+        "obstacles": [obstacle_to_dict(o) for o in obstacles],
+        "options": dict(OPTIONS),
+        "scenario": scenario,
+        "variant": variant,
+        "summary": {},
+    }
+    return Trajectory(series, meta)
+
+
+@pytest.fixture(scope="module")
+def planar_robot():
+    return load_robot("planar_3r")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda")
+
+
+Q_PAPER = np.deg2rad([60.0, -60.0, -120.0])
+
+
+@pytest.fixture(scope="module")
+def static_pair(planar_robot):
+    obs = [Sphere((0.085, 0.05, 0.0), 0.04)]
+    before = synthetic_run(
+        planar_robot,
+        Q_PAPER,
+        Q_PAPER + np.deg2rad([-25, 10, 20]),
+        obs,
+        kind="planar",
+        scenario="static_obstacle",
+        variant="before",
+    )
+    after = synthetic_run(
+        planar_robot,
+        Q_PAPER,
+        Q_PAPER + np.deg2rad([-5, 25, 5]),
+        obs,
+        kind="planar",
+        scenario="static_obstacle",
+        variant="after",
+    )
+    return before, after
+
+
+@pytest.fixture(scope="module")
+def moving_pair(planar_robot):
+    obs = [Sphere((0.085, 0.05, 0.0), 0.04, velocity=(0.045, 0.01, 0.0))]
+    runs = [
+        synthetic_run(
+            planar_robot,
+            Q_PAPER,
+            Q_PAPER + np.deg2rad(d),
+            obs,
+            kind="planar",
+            duration=7.0,
+            scenario="moving_obstacle",
+            variant=v,
+        )
+        for v, d in (("before", [-40, 30, 30]), ("after", [-30, 50, 10]))
+    ]
+    return tuple(runs)
+
+
+@pytest.fixture(scope="module")
+def panda_pair(panda):
+    obs = [Sphere((0.45, 0.1, 0.45), 0.05), Box((0.3, -0.3, 0.3), (0.1, 0.08, 0.2))]
+    q1 = panda.q0 + np.array([0.5, 0.3, -0.2, 0.4, 0.1, 0.3, 0.0])
+    return tuple(
+        synthetic_run(
+            panda,
+            panda.q0,
+            q1 * f + panda.q0 * (1 - f),
+            obs,
+            kind="position",
+            duration=4.0,
+            n=41,
+            rows=slice(0, 3),
+            scenario="panda_spatial",
+            variant=v,
+        )
+        for v, f in (("before", 1.0), ("after", 0.8))
+    )
+
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    width, height = struct.unpack(">II", data[16:24])
+    return width, height, len(data)
+
+
+def _lines(ax, gid):
+    return [line for line in ax.lines if line.get_gid() == gid]
+
+
+@pytest.mark.parametrize("pair", ["static_pair", "moving_pair", "panda_pair"])
+def test_every_plot_runs_headless(request, pair):
+    before, after = request.getfixturevalue(pair)
+    figs = [
+        plot_sigma_min(before),
+        plot_sigma_min([before, after]),
+        plot_joint_velocities(after),
+        plot_locus(before, n_poses=5),
+        plot_clearance(before),
+        plot_clearance([before, after]),
+    ]
+    for fig in figs:
+        assert fig.axes
+        fig.canvas.draw()  # renders on Agg without a display
+
+
+@pytest.mark.parametrize("pair", ["static_pair", "moving_pair", "panda_pair"])
+def test_scenario_figures_writes_valid_pngs(request, pair, tmp_path):
+    before, after = request.getfixturevalue(pair)
+    paths = scenario_figures(before, after, tmp_path / "figs", "scn")
+    names = [p.name for p in paths]
+    assert names == [
+        "scn_locus.png",
+        "scn_sigma.png",
+        "scn_joint_velocity.png",
+        "scn_clearance.png",
+    ]
+    for p in paths:
+        w, h, nbytes = _png_size(p)
+        assert 500 <= w <= 2000 and 300 <= h <= 1200, (p.name, w, h)
+        assert nbytes > 10_000
+    assert not list((tmp_path / "figs").glob(".*.tmp"))  # no temporaries left behind
+
+
+def test_locus_draws_the_runs_own_data(static_pair):
+    run = static_pair[0]
+    fig = plot_locus(run, n_poses=7)
+    (ax,) = fig.axes
+    (ee,) = _lines(ax, "ee_actual")
+    np.testing.assert_allclose(ee.get_xydata(), run.ee[:, :2] * 1000)
+    (ref,) = _lines(ax, "ee_reference")
+    np.testing.assert_allclose(ref.get_xydata(), run.ee_ref[:, :2] * 1000)
+    arms = _lines(ax, "arm_pose")
+    assert len(arms) == 7
+    # the last pose is the arm at the last sample: it ends at the end effector
+    np.testing.assert_allclose(arms[-1].get_xydata()[-1], run.ee[-1, :2] * 1000, atol=1e-9)
+    np.testing.assert_allclose(arms[0].get_xydata()[-1], run.ee[0, :2] * 1000, atol=1e-9)
+    # planar 3R: base, two elbows, end effector, and links of 200 mm
+    pts = arms[0].get_xydata()
+    assert pts.shape == (4, 2)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), 200.0, atol=1e-9)
+    # closest approach marker on the mark point S at the minimum clearance
+    (mark,) = _lines(ax, "closest_point")
+    i = int(np.nanargmin(run.clearance))
+    np.testing.assert_allclose(mark.get_xydata()[0], run.point_s[i, :2] * 1000)
+    # one static obstacle: one circle of radius 40 mm at (85, 50)
+    (circle,) = [p for p in ax.patches if p.get_gid() == "obstacle"]
+    assert circle.get_radius() == pytest.approx(40.0)
+    assert circle.center == pytest.approx((85.0, 50.0))
+    assert ax.get_aspect() == 1.0
+    assert "static_obstacle" in ax.get_title() and "before" in ax.get_title()
+
+
+def test_locus_moving_obstacle_drawn_at_each_pose_with_path(moving_pair):
+    run = moving_pair[1]
+    fig = plot_locus(run, n_poses=6)
+    (ax,) = fig.axes
+    assert len(_lines(ax, "arm_pose")) == 6
+    circles = [p for p in ax.patches if p.get_gid() == "obstacle"]
+    assert len(circles) == 6
+    (path,) = _lines(ax, "obstacle_path")
+    np.testing.assert_allclose(path.get_xydata(), run.obstacle_pos[:, 0, :2] * 1000)
+    assert circles[-1].center == pytest.approx(tuple(run.obstacle_pos[-1, 0, :2] * 1000))
+
+
+def test_locus_spatial_run_is_projected_with_a_note(panda_pair, panda):
+    run = panda_pair[0]
+    fig = plot_locus(run, n_poses=4, robot=panda)
+    (ax,) = fig.axes
+    assert "xy projection" in ax.get_title()
+    assert any("projected" in txt.get_text() for txt in ax.texts)
+    assert len(_lines(ax, "arm_pose")) == 4
+    np.testing.assert_allclose(_lines(ax, "ee_actual")[0].get_xydata(), run.ee[:, :2] * 1000)
+    shapes = [p for p in ax.patches if p.get_gid() == "obstacle"]
+    assert len(shapes) == 2  # a sphere (circle) and a box (its xy hull)
+    box_xy = shapes[1].get_xy()
+    assert np.ptp(box_xy[:, 0]) == pytest.approx(100.0) and np.ptp(box_xy[:, 1]) == pytest.approx(
+        80.0
+    )
+
+
+def test_locus_without_robot_spec_still_draws_paths(static_pair):
+    run = Trajectory(
+        static_pair[0].series, {k: v for k, v in static_pair[0].meta.items() if k != "robot"}
+    )
+    (ax,) = plot_locus(run).axes
+    assert not _lines(ax, "arm_pose")
+    assert _lines(ax, "ee_actual")
+
+
+def test_locus_rejects_bad_n_poses(static_pair):
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(InvalidInput):
+            plot_locus(static_pair[0], n_poses=bad)
+
+
+def test_locus_more_poses_than_samples_draws_every_sample(static_pair):
+    run = static_pair[0]
+    (ax,) = plot_locus(run, n_poses=10 * len(run)).axes
+    assert len(_lines(ax, "arm_pose")) == len(run)
+
+
+def test_sigma_overlay_with_threshold_in_mm(static_pair):
+    before, after = static_pair
+    (ax,) = plot_sigma_min([before, after]).axes
+    curves = _lines(ax, "sigma_min")
+    assert len(curves) == 2
+    np.testing.assert_allclose(curves[1].get_ydata(), after.sigma_min * 1000)
+    (s0,) = _lines(ax, "sigma0")
+    assert s0.get_linestyle() == "--"
+    assert s0.get_ydata()[0] == pytest.approx(OPTIONS["sigma0"] * 1000)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "before" in labels and "after" in labels
+
+
+def test_sigma_without_sigma0_draws_no_threshold(static_pair):
+    run = static_pair[0]
+    run = Trajectory(run.series, dict(run.meta, options={"d1": 0.03}))
+    (ax,) = plot_sigma_min(run).axes
+    assert not _lines(ax, "sigma0")
+
+
+def test_joint_velocities_one_line_per_joint(panda_pair):
+    run = panda_pair[0]
+    (ax,) = plot_joint_velocities(run).axes
+    lines = _lines(ax, "joint_velocity")
+    assert len(lines) == 7
+    for j, line in enumerate(lines):
+        np.testing.assert_allclose(line.get_ydata(), run.dq[:, j])
+
+
+def test_clearance_in_mm_with_zone_lines(static_pair):
+    before, after = static_pair
+    (ax,) = plot_clearance([before, after]).axes
+    curves = _lines(ax, "clearance")
+    np.testing.assert_allclose(curves[0].get_ydata(), before.clearance * 1000)
+    assert _lines(ax, "d1")[0].get_ydata()[0] == pytest.approx(30.0)
+    assert _lines(ax, "d2")[0].get_ydata()[0] == pytest.approx(15.0)
+    (contact,) = _lines(ax, "contact")
+    assert contact.get_ydata()[0] == 0.0 and contact.get_linewidth() > curves[0].get_linewidth()
+
+
+def test_clearance_without_obstacles_is_gaps_not_inf(static_pair):
+    run = static_pair[0]
+    series = dict(run.series, clearance=np.full(len(run), np.inf))
+    (ax,) = plot_clearance(Trajectory(series, run.meta)).axes
+    assert np.all(np.isnan(_lines(ax, "clearance")[0].get_ydata()))
+    assert np.isfinite(ax.get_ylim()).all()
+
+
+def test_figures_from_a_saved_and_loaded_run(static_pair, tmp_path):
+    before, after = static_pair
+    loaded = [
+        Trajectory.load(r.save(tmp_path / f"{r.meta['variant']}.npz")) for r in (before, after)
+    ]
+    paths = scenario_figures(*loaded, tmp_path, "loaded")
+    assert all(p.is_file() for p in paths)
+
+
+def test_bad_inputs_raise_typed_errors(static_pair, tmp_path):
+    with pytest.raises(InvalidInput):
+        plot_sigma_min([])
+    with pytest.raises(InvalidInput):
+        plot_joint_velocities("run.npz")
+    with pytest.raises(InvalidInput):
+        scenario_figures(*static_pair, tmp_path, "a/b")
+
+
+def test_given_axes_are_drawn_on(static_pair):
+    from matplotlib.figure import Figure
+
+    fig = Figure()
+    ax = fig.subplots()
+    assert plot_clearance(static_pair[0], ax=ax) is fig
+    assert _lines(ax, "clearance")
