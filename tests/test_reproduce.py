@@ -173,3 +173,24 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path):
         and "no_such_robot" in r.stderr
         and "Traceback" not in r.stderr
     )
+
+
+def test_moving_obstacle_contact_is_geometrically_unavoidable():
+    """The README's claim: from t ~ 4.8 s no configuration on the path keeps the obstacle off."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "moving_obstacle_feasibility.py"
+    spec = importlib.util.spec_from_file_location("feasibility", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ee0, v_ee = np.array([0.2, 0.0]), np.array([0.03, 0.0])
+    c0, v_obs = np.array([0.085, 0.05]), np.array([0.045, 0.01])
+
+    def best(t):
+        return mod.best_enclosing_clearance(ee0 + v_ee * t, c0 + v_obs * t, n_q1=1800)
+
+    assert best(1.0) > 0.05
+    assert best(4.5) > 0.0
+    assert best(5.0) < 0.0
+    assert best(6.5) == -np.inf
