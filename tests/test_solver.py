@@ -255,3 +255,25 @@ def test_damped_inverse_is_continuous_through_rank_change():
             assert abs(x[0] - prev) <= 3.0 / 0.02**2 * step  # Lipschitz: no jump at sigma0 or at 0
         prev = x[0]
     assert prev == 0.0
+
+
+def test_coincident_obstacles_and_zero_length_link_stay_finite(r3):
+    import pinavoid
+
+    twins = [Sphere((0.085, 0.05), 0.04), Sphere((0.085, 0.05), 0.04)]
+    for multi in ("closest", "all"):
+        solver = AvoidanceSolver(r3, "planar", SolverOptions(multi=multi))
+        dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), twins)
+        assert np.all(np.isfinite(dq)) and diag.mode == "avoiding"
+    # a zero-length link capsule (a sphere at the joint) and an obstacle centred on it
+    robot = pinavoid.Robot.from_models(
+        r3.model,
+        r3.collision_model,
+        r3.visual_model,
+        ee_frame="ee",
+        capsules={"link2": ([0, 0, 0], [0, 0, 0], 0.01)},
+    )
+    j2 = robot.capsule_segments(Q_PAPER)[1, 0]
+    solver = AvoidanceSolver(robot, "planar", SolverOptions(multi="all"))
+    dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), [Sphere(j2, 0.02)])
+    assert np.all(np.isfinite(dq)) and diag.clearance < 0

@@ -173,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         print(f"pinavoid: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `pinavoid info panda | head`
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(file=sys.stderr)
         written = args._written

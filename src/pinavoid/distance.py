@@ -145,6 +145,18 @@ class DistanceScreen:
         self._coal_caps = [coal.Capsule(c.radius, 2.0 * c.half_length) for c in caps]
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
+        # Link frames are read once per distinct joint: ``H_joint[i] = oMi[joints[i]]``
+        # (4x4), then every capsule frame is ``H_joint[slot] @ H_capsule_in_joint``.
+        joints = sorted(set(self.joint_ids.tolist()))
+        self._joints = joints
+        self._slot = np.array([joints.index(j) for j in self.joint_ids.tolist()], dtype=int)
+        H = np.tile(np.eye(4), (self.n_links, 1, 1))
+        H[:, :3, :3] = self.rot_in_joint
+        H[:, :3, 3] = self.center_in_joint
+        self._H_capsule_in_joint = H
+        # Coal placements, reused through setRotation/setTranslation (no per-call objects).
+        self._T_link = coal.Transform3s()
+        self._T_obstacle = coal.Transform3s()
         cm = robot.collision_model
         self._mesh_geoms = [
             [
@@ -162,37 +174,35 @@ class DistanceScreen:
 
     # ------------------------------------------------------------------ kinematics
     def link_frames(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
-        """Capsule frames in the world from ``data.oMi`` (forward kinematics done).
+        r"""Capsule frames in the world from ``data.oMi`` (forward kinematics done).
+
+        With :math:`H_{W J}` the joint placement and :math:`H_{J L}` the capsule's fixed
+        placement in its joint frame (both 4x4 homogeneous), the capsule frame is
+        :math:`H_{W L} = H_{W J} H_{J L}`, evaluated for all links in one stacked product.
 
         Returns:
             ``(centers, rotations)``, shapes (L, 3) and (L, 3, 3); rotation column 2 is
             the capsule axis.
         """
-        n = self.n_links
-        R_joint = np.empty((n, 3, 3))
-        p_joint = np.empty((n, 3))
         oMi = data.oMi
-        for i, j in enumerate(self.joint_ids.tolist()):
-            M = oMi[j]
-            R_joint[i] = M.rotation
-            p_joint[i] = M.translation
-        centers = np.einsum("lij,lj->li", R_joint, self.center_in_joint) + p_joint
-        rotations = R_joint @ self.rot_in_joint
-        return centers, rotations
+        H_joint = np.array([oMi[j].homogeneous for j in self._joints])
+        H_link = H_joint[self._slot] @ self._H_capsule_in_joint
+        return H_link[:, :3, 3], H_link[:, :3, :3]
 
     @staticmethod
     def obstacle_in_link(
         centers: np.ndarray, rotations: np.ndarray, obstacle_centers: np.ndarray
     ) -> np.ndarray:
         """Obstacle centres in every capsule frame (paper eq. 1), shape (L, K, 3) [m]."""
-        rel = obstacle_centers[None, :, :] - centers[:, None, :]
-        return np.einsum("lji,lkj->lki", rotations, rel)
+        # row-vector form of R^T (o - c): (o - c)^T R, one stacked matmul over links
+        return (obstacle_centers[None, :, :] - centers[:, None, :]) @ rotations
 
     def slab_mask(self, o_link: np.ndarray, bound_radii: np.ndarray, within: float) -> np.ndarray:
         """Paper eqs. 2-3 in 3-D: True where a pair may be within ``within``, shape (L, K)."""
         reach = self.radius[:, None] + bound_radii[None, :] + within
         axial_ok = np.abs(o_link[:, :, 2]) <= self.half[:, None] + reach
-        radial_ok = o_link[:, :, 0] ** 2 + o_link[:, :, 1] ** 2 <= reach**2
+        xy = o_link[:, :, :2]
+        radial_ok = np.einsum("lki,lki->lk", xy, xy) <= reach * reach
         return axial_ok & radial_ok
 
     def lower_bounds(self, o_link: np.ndarray, bound_radii: np.ndarray) -> np.ndarray:
@@ -202,6 +212,50 @@ class DistanceScreen:
         return d_axis - self.radius[:, None] - bound_radii[None, :]
 
     # ------------------------------------------------------------------ narrow phase
+    def _place(self, rot_link, center_link, obstacles: ObstacleSet, k: int, obstacle_center):
+        """Set the reused Coal placements of the link capsule and of obstacle ``k``."""
+        T_obs = self._T_obstacle
+        T_obs.setRotation(obstacles.rotations[k])
+        T_obs.setTranslation(obstacle_center)
+        T_link = self._T_link
+        T_link.setRotation(rot_link)
+        T_link.setTranslation(center_link)
+        return T_link, T_obs
+
+    def narrow_distance(
+        self,
+        data: pin.Data,
+        link_index: int,
+        obstacles: ObstacleSet,
+        k: int,
+        center_link: np.ndarray,
+        rot_link: np.ndarray,
+        obstacle_center: np.ndarray,
+    ) -> float:
+        """Coal's exact distance between link ``link_index`` and obstacle ``k`` [m], only.
+
+        The same Coal query as :meth:`pair` (so the same value), without building the
+        witness points, normal and :class:`PairDistance`: used to rank candidates, the
+        winner is then passed to :meth:`pair`.
+        """
+        T_link, T_obs = self._place(rot_link, center_link, obstacles, k, obstacle_center)
+        geom_obs = obstacles.geometries[k]
+        res = self._res
+        if self.geometry == "capsule":
+            res.clear()
+            return coal.distance(
+                self._coal_caps[link_index], T_link, geom_obs, T_obs, self._req, res
+            )
+        d = math.inf
+        oMi = data.oMi[int(self.joint_ids[link_index])]
+        for geom, placement in self._mesh_geoms[link_index]:
+            M = oMi * placement
+            T_link.setRotation(M.rotation)
+            T_link.setTranslation(M.translation)
+            res.clear()
+            d = min(d, coal.distance(geom, T_link, geom_obs, T_obs, self._req, res))
+        return d
+
     def pair(
         self,
         data: pin.Data,
@@ -214,19 +268,12 @@ class DistanceScreen:
         obstacle_velocity: np.ndarray,
     ) -> PairDistance:
         """Exact Coal distance between link ``link_index`` and obstacle ``k``."""
-        T_obs = coal.Transform3s(obstacles.rotations[k], obstacle_center)
+        T_link, T_obs = self._place(rot_link, center_link, obstacles, k, obstacle_center)
         geom_obs = obstacles.geometries[k]
         res = self._res
         if self.geometry == "capsule":
             res.clear()
-            d = coal.distance(
-                self._coal_caps[link_index],
-                coal.Transform3s(rot_link, center_link),
-                geom_obs,
-                T_obs,
-                self._req,
-                res,
-            )
+            d = coal.distance(self._coal_caps[link_index], T_link, geom_obs, T_obs, self._req, res)
             p1 = np.array(res.getNearestPoint1())
             p2 = np.array(res.getNearestPoint2())
             nrm = -np.array(res.normal)
@@ -235,21 +282,16 @@ class DistanceScreen:
             oMi = data.oMi[int(self.joint_ids[link_index])]
             for geom, placement in self._mesh_geoms[link_index]:
                 M = oMi * placement
+                T_link.setRotation(M.rotation)
+                T_link.setTranslation(M.translation)
                 res.clear()
-                di = coal.distance(
-                    geom,
-                    coal.Transform3s(M.rotation, M.translation),
-                    geom_obs,
-                    T_obs,
-                    self._req,
-                    res,
-                )
+                di = coal.distance(geom, T_link, geom_obs, T_obs, self._req, res)
                 if di < d:
                     d = di
                     p1 = np.array(res.getNearestPoint1())
                     p2 = np.array(res.getNearestPoint2())
                     nrm = -np.array(res.normal)
-        nn = float(np.linalg.norm(nrm))
+        nn = math.sqrt(float(nrm @ nrm))
         if not (nn > 1e-9 and math.isfinite(nn)):
             diff = p1 - p2
             nd = float(np.linalg.norm(diff))
@@ -276,6 +318,15 @@ class DistanceScreen:
         )
 
     # ------------------------------------------------------------------ queries
+    def _candidates(self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float):
+        """Link frames, obstacle positions and the pairs that survive the slab screen."""
+        centers, rotations = self.link_frames(data)
+        pos = obstacles.positions(t)
+        o_link = self.obstacle_in_link(centers, rotations, pos)
+        mask = self.slab_mask(o_link, obstacles.bounding_radii, within)
+        li, ki = np.nonzero(mask)
+        return centers, rotations, pos, li.tolist(), ki.tolist()
+
     def compute(
         self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float
     ) -> DistanceReport:
@@ -288,28 +339,50 @@ class DistanceScreen:
         n_pairs = self.n_links * n_obs
         if n_pairs == 0:
             return DistanceReport((), 0, 0, 0, within)
-        centers, rotations = self.link_frames(data)
-        pos = obstacles.positions(t)
-        o_link = self.obstacle_in_link(centers, rotations, pos)
-        mask = self.slab_mask(o_link, obstacles.bounding_radii, within)
-        li, ki = np.nonzero(mask)
+        centers, rotations, pos, li, ki = self._candidates(data, obstacles, t, within)
         vel = obstacles.velocities(t)
         pairs = []
-        for link_index, k in zip(li.tolist(), ki.tolist(), strict=True):
-            pd = self.pair(
-                data,
-                link_index,
-                obstacles,
-                k,
-                centers[link_index],
-                rotations[link_index],
-                pos[k],
-                vel[k],
-            )
-            if pd.distance <= within:
-                pairs.append(pd)
+        for link_index, k in zip(li, ki, strict=True):
+            c, R, p = centers[link_index], rotations[link_index], pos[k]
+            # distance first; the full record only for pairs that are within range
+            if self.narrow_distance(data, link_index, obstacles, k, c, R, p) <= within:
+                pairs.append(self.pair(data, link_index, obstacles, k, c, R, p, vel[k]))
         pairs.sort(key=lambda p: p.distance)
         return DistanceReport(tuple(pairs), n_pairs, n_pairs - len(li), len(li), within)
+
+    def closest_within(
+        self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float
+    ) -> PairDistance | None:
+        """The closest pair within ``within`` [m], or ``None``: ``compute(...).closest``.
+
+        Same screen and the same Coal queries as :meth:`compute`, but only the winner's
+        :class:`PairDistance` is built (ties go to the first pair in link-major order,
+        as after :meth:`compute`'s stable sort).
+        """
+        if self.n_links == 0 or len(obstacles) == 0:
+            return None
+        centers, rotations, pos, li, ki = self._candidates(data, obstacles, t, within)
+        best_d, best = math.inf, -1
+        for i, (link_index, k) in enumerate(zip(li, ki, strict=True)):
+            d = self.narrow_distance(
+                data, link_index, obstacles, k, centers[link_index], rotations[link_index], pos[k]
+            )
+            if d < best_d:
+                best_d, best = d, i
+        if best < 0 or not best_d <= within:
+            return None
+        link_index, k = li[best], ki[best]
+        vel = obstacles.velocities(t)
+        return self.pair(
+            data,
+            link_index,
+            obstacles,
+            k,
+            centers[link_index],
+            rotations[link_index],
+            pos[k],
+            vel[k],
+        )
 
     def closest(
         self, data: pin.Data, obstacles: ObstacleSet, t: float
@@ -321,30 +394,45 @@ class DistanceScreen:
         pos = obstacles.positions(t)
         o_link = self.obstacle_in_link(centers, rotations, pos)
         lb = self.lower_bounds(o_link, obstacles.bounding_radii)
-        order = np.argsort(lb, axis=None)
-        vel = obstacles.velocities(t)
-        best: PairDistance | None = None
-        calls = 0
-        n_obs = len(obstacles)
         flat = lb.reshape(-1)
-        for idx in order.tolist():
-            if best is not None and flat[idx] > best.distance:
-                break
+        n_obs = len(obstacles)
+
+        def exact(idx: int) -> float:
             link_index, k = divmod(idx, n_obs)
-            pd = self.pair(
-                data,
-                link_index,
-                obstacles,
-                k,
-                centers[link_index],
-                rotations[link_index],
-                pos[k],
-                vel[k],
+            return self.narrow_distance(
+                data, link_index, obstacles, k, centers[link_index], rotations[link_index], pos[k]
             )
+
+        # The pair with the smallest bound is called first; its distance d0 bounds the
+        # answer, so only pairs with lb <= d0 can win: sort those alone (not all L x K).
+        first = int(np.argmin(flat))
+        best_d, best = exact(first), first
+        calls = 1
+        cand = np.flatnonzero(flat <= best_d)
+        order = cand[np.argsort(flat[cand])].tolist()
+        bounds = flat[order].tolist()
+        for idx, bound in zip(order, bounds, strict=True):
+            if bound > best_d:
+                break
+            if idx == first:
+                continue
+            d = exact(idx)
             calls += 1
-            if best is None or pd.distance < best.distance:
-                best = pd
-        return best, calls
+            if d < best_d:
+                best_d, best = d, idx
+        link_index, k = divmod(best, n_obs)
+        vel = obstacles.velocities(t)
+        pd = self.pair(
+            data,
+            link_index,
+            obstacles,
+            k,
+            centers[link_index],
+            rotations[link_index],
+            pos[k],
+            vel[k],
+        )
+        return pd, calls
 
 
 def _prepare(robot: Robot, q, obstacles, t: float):

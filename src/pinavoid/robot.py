@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -447,9 +449,12 @@ class Robot:
             ConfigurationError: wrong size or not finite.
         """
         try:
-            arr = np.array(q, dtype=float).reshape(-1)
+            arr = np.array(q, dtype=float)
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(name, f"expected {self.nq} numbers, got {q!r}") from exc
+        if arr.ndim > 1:
+            raise ConfigurationError(name, f"expected a 1-D vector, got shape {arr.shape}")
+        arr = arr.reshape(-1)
         if arr.size != self.nq:
             raise ConfigurationError(
                 name, f"expected {self.nq} entries for {self.name}, got {arr.size}"
@@ -573,27 +578,107 @@ def _check_urdf_xml(path: Path) -> None:
         raise URDFError(str(path), f"malformed XML at line {line}, column {col}: {exc}") from exc
     if root.tag != "robot":
         raise URDFError(str(path), f"root element is <{root.tag}>, expected <robot>")
+    _check_urdf_values(path, root)
+
+
+def _numbers(text: str | None) -> list[float] | None:
+    try:
+        return [float(v) for v in (text or "").split()]
+    except ValueError:
+        return None  # left to the URDF parser, whose message names the element
+
+
+def _check_urdf_values(path: Path, root: ET.Element) -> None:
+    """Reject what urdfdom accepts but pinavoid cannot use: zero joint axes, negative sizes."""
+    for joint in root.iter("joint"):
+        axis = joint.find("axis")
+        if joint.get("type") in ("revolute", "continuous", "prismatic") and axis is not None:
+            xyz = _numbers(axis.get("xyz"))
+            if xyz is not None and len(xyz) == 3 and not np.linalg.norm(xyz) > 0:
+                raise URDFError(
+                    str(path),
+                    f"joint {joint.get('name')!r}: axis must be finite and non-zero, got {xyz}",
+                )
+    for link in root.iter("link"):
+        for geom in link.iter("geometry"):
+            for shape in geom:
+                for attr in ("radius", "length", "size"):
+                    vals = _numbers(shape.get(attr))
+                    if vals and any(v < 0 for v in vals):
+                        raise URDFError(
+                            str(path),
+                            f"link {link.get('name')!r}: <{shape.tag} {attr}=...> must be >= 0, "
+                            f"got {shape.get(attr)!r}",
+                        )
+
+
+class _CapturedStderr:
+    """Capture what C++ code (urdfdom) prints on file descriptor 2, to put it in the error."""
+
+    def __enter__(self):
+        self.text = ""
+        try:
+            sys.stderr.flush()
+            self._saved = os.dup(2)
+            self._tmp = tempfile.TemporaryFile()
+            os.dup2(self._tmp.fileno(), 2)
+        except (OSError, ValueError, AttributeError):
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._saved is None:
+            return False
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+        self._tmp.seek(0)
+        self.text = self._tmp.read().decode("utf-8", "replace")
+        self._tmp.close()
+        return False
+
+    def first_error(self) -> str:
+        """The parser's first error message, without its source-code location."""
+        for line in self.text.splitlines():
+            line = line.strip()
+            if line.startswith("Error:"):
+                return line[len("Error:") :].strip()
+        return ""
 
 
 def _build_from_urdf(path: Path, package_dirs: Sequence[str] | None):
     _check_urdf_xml(path)
     dirs = [str(d) for d in (package_dirs or [])]
     dirs.append(str(path.parent))
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except Exception as exc:
-        raise URDFError(str(path), f"Pinocchio could not parse it: {str(exc).strip()}") from exc
+    with _CapturedStderr() as err:
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:
+            model, failure = None, exc
+    if model is None:
+        detail = err.first_error() or str(failure).strip()
+        raise URDFError(str(path), f"Pinocchio could not parse it: {detail}") from failure
+    if err.first_error():
+        # urdfdom reports some invalid elements (an empty <geometry>, ...) and drops them;
+        # a dropped collision element would leave a link unprotected, so fail clearly
+        raise URDFError(str(path), f"the URDF parser reported: {err.first_error()}")
     geoms = []
     for kind in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
-        try:
-            geoms.append(pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs))
-        except Exception as exc:
+        with _CapturedStderr() as err:
+            try:
+                geoms.append(pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs))
+                failure = None
+            except Exception as exc:
+                failure = exc
+        if failure is None and err.first_error():
+            raise URDFError(str(path), f"the URDF parser reported: {err.first_error()}")
+        if failure is not None:
             label = "collision" if kind == pin.GeometryType.COLLISION else "visual"
+            detail = err.first_error() or " ".join(str(failure).split())
             raise URDFError(
                 str(path),
-                f"its {label} geometry could not be loaded ({str(exc).strip()}); "
+                f"its {label} geometry could not be loaded ({detail}); "
                 f"mesh paths are resolved through package_dirs={dirs}",
-            ) from exc
+            ) from failure
     return model, geoms[0], geoms[1]
 
 

@@ -79,8 +79,9 @@ def run_scenarios(
         The summary dict that is written to ``summary.json``.
     """
     out = Path(out_dir)
-    _check_out_dir(out)
+    # parse every scenario first: a bad one must not leave an (empty) output folder
     parsed = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenarios]
+    _check_out_dir(out)
     written: list[Path] = []
 
     def done(p: Path) -> None:

@@ -33,6 +33,14 @@ __all__ = ["Scenario", "load_scenario", "paper_scenarios", "shipped_scenarios"]
 _NUM = (int, float)
 
 
+def _finite(value: int | float) -> bool:
+    """True for a finite number that converts to float (huge TOML integers overflow)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
 def _check(path: str, key: str, value: Any, kind: str) -> Any:
     """Check one value's type; returns it converted (floats, float lists)."""
 
@@ -50,7 +58,7 @@ def _check(path: str, key: str, value: Any, kind: str) -> Any:
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, _NUM):
             fail("a number")
-        if not math.isfinite(float(value)):
+        if not _finite(value):
             fail("a finite number")
         return float(value)
     if kind == "float?":
@@ -60,7 +68,7 @@ def _check(path: str, key: str, value: Any, kind: str) -> Any:
             isinstance(v, _NUM) and not isinstance(v, bool) for v in value
         ):
             fail("a list of numbers")
-        if not all(math.isfinite(float(v)) for v in value):
+        if not all(_finite(v) for v in value):
             fail("finite numbers")
         return [float(v) for v in value]
     if kind == "strs":

@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from ._validate import finite_vector, positive
 from .errors import InvalidInput
+from .limits import clamp_step
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set, obstacle_to_dict
 from .robot import Robot
 from .solver import MODES, TASK_KINDS, AvoidanceSolver, SolverOptions
@@ -248,6 +249,8 @@ def simulate(
             t,
         )
         dq, diag = res
+        if clamp and i < n:
+            dq = clamp_step(q, dq, dt, lo, hi)  # the recorded dq is the one executed
         M = data.oMf[fid]
         rec["t"][i] = t
         rec["q"][i] = q
@@ -274,7 +277,7 @@ def simulate(
         if i < n:
             q = pin.integrate(model, q, dq * dt)
             if clamp:
-                q = np.clip(q, lo, hi)
+                q = np.minimum(np.maximum(q, lo), hi)  # np.clip, without its wrapper's cost
         if progress is not None and (i % report_every == 0 or i == n):
             progress(i / n if n else 1.0)
     wall = time.perf_counter() - wall0

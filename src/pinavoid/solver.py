@@ -42,6 +42,7 @@ import pinocchio as pin
 from ._validate import finite_float, finite_vector, positive
 from .distance import DistanceScreen, PairDistance
 from .errors import InvalidInput
+from .limits import joint_limit_velocity
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 
@@ -101,6 +102,10 @@ class SolverOptions:
         ns_damping_law: damping law of the avoidance inverse (default C¹ ``"quadratic"``).
         max_joint_speed: uniform joint speed limit [rad/s] (``None``: none).
         use_velocity_limits: also respect the URDF velocity limits.
+        joint_limit_margin: distance to a position limit [rad or m] below which a
+            null-space velocity pushes the joint back (``None``: off; see
+            :func:`pinavoid.limits.joint_limit_velocity`).
+        joint_limit_gain: speed of that push at the limit [rad/s or m/s].
         safety_distance: hard minimum clearance [m]; below it avoidance takes priority
             over tracking (``None`` disables the safety-priority mode).
         geometry: ``"capsule"`` or ``"mesh"`` for the narrow phase.
@@ -129,6 +134,8 @@ class SolverOptions:
     max_joint_speed: float | None = None
     use_velocity_limits: bool = True
     safety_distance: float | None = None
+    joint_limit_margin: float | None = None
+    joint_limit_gain: float = 0.5
     geometry: str = "capsule"
     rank_tol: float = 1e-10
 
@@ -160,6 +167,9 @@ class SolverOptions:
             )
         if self.max_joint_speed is not None:
             positive("options.max_joint_speed", self.max_joint_speed)
+        if self.joint_limit_margin is not None:
+            positive("options.joint_limit_margin", self.joint_limit_margin)
+        positive("options.joint_limit_gain", self.joint_limit_gain, allow_zero=True)
         if self.safety_distance is not None:
             sd = finite_float("options.safety_distance", self.safety_distance)
             if sd >= self.d1:
@@ -385,8 +395,15 @@ class AvoidanceSolver:
             limits = np.minimum(limits, robot.velocity_limits)
         if self.options.max_joint_speed is not None:
             limits = np.minimum(limits, self.options.max_joint_speed)
+        if self.options.method == "pinv":
+            # the plain pseudo-inverse ("before" runs) ignores the URDF limits; an explicit
+            # max_joint_speed still applies
+            limits = np.full(
+                nv, np.inf if self.options.max_joint_speed is None else self.options.max_joint_speed
+            )
         self.velocity_limits = limits
         self._has_limits = bool(np.any(np.isfinite(limits)))
+        self._q_lo, self._q_hi = robot.position_limits
 
     @property
     def task_dim(self) -> int:
@@ -440,33 +457,59 @@ class AvoidanceSolver:
         obs = as_obstacle_set(obstacles)
         return self._step(q, xdot, obs, t)
 
+    def normal_row(self, pair: PairDistance) -> np.ndarray:
+        r"""The avoidance row :math:`n^\top J_S` of ``pair``, shape (nv,).
+
+        With :math:`r` the offset of S from the origin of the joint frame and the joint's
+        ``LOCAL_WORLD_ALIGNED`` Jacobian :math:`(J_v; J_\omega)`,
+        :math:`v_S = J_v\dot q + \omega \times r`, so
+
+        .. math::
+
+            n^\top J_S = n^\top J_v + (r \times n)^\top J_\omega
+                       = \begin{pmatrix} n \\ r \times n \end{pmatrix}^{\!\top} J_{joint},
+
+        one (6,) x (6, nv) product instead of forming the (3, nv) :math:`J_S`.
+        Valid for the kinematic state of the last step.
+        """
+        Jj = pin.getJointJacobian(self.model, self.data, pair.joint_id, pin.LOCAL_WORLD_ALIGNED)
+        n0, n1, n2 = pair.normal.tolist()
+        r0, r1, r2 = (pair.point_link - self.data.oMi[pair.joint_id].translation).tolist()
+        w = np.array([n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0])
+        return w @ Jj
+
     def _step(self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float) -> StepResult:
         o = self.options
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
+        # the task rows are always the first m rows of the 6-D frame Jacobian
         J = pin.getFrameJacobian(model, data, self.robot.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)[
-            self.rows
+            : len(self.rows)
         ]
         m, n = J.shape
-        U, S, Vt = np.linalg.svd(J, full_matrices=True)
+        # thin SVD: only the first min(m, n) singular vectors are ever used
+        U, S, Vt = np.linalg.svd(J, full_matrices=False)
         sigma_min = float(S[-1]) if m <= n else 0.0
         smax = float(S[0]) if len(S) else 0.0
         tol = o.rank_tol * max(1.0, smax)
         rank = int(np.count_nonzero(S > tol))
         utx = U.T @ xdot
-        if o.damps:
-            c2 = damping(sigma_min, o.sigma0, o.c0, o.damping_law)
-            f = (
-                S / (S * S + c2)
-                if c2 > 0
-                else np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), 0.0)
-            )
+        # DLS factors s / (s^2 + C^2), or the pseudo-inverse's 1/s above the rank tolerance
+        c2 = damping(sigma_min, o.sigma0, o.c0, o.damping_law) if o.damps else 0.0
+        if c2 > 0:
+            f = S / (S * S + c2)
         else:
-            c2 = 0.0
-            f = np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), 0.0)
-        k = len(S)
-        dq_task = Vt[:k].T @ (f * utx[:k])
+            f = np.array([1.0 / s if s > tol else 0.0 for s in S.tolist()])
+        dq_task = Vt.T @ (f * utx)
+        if o.joint_limit_margin is not None and o.method != "pinv":
+            # push away from the position limits inside the task's null space (P v)
+            v_lim = joint_limit_velocity(
+                q, self._q_lo, self._q_hi, o.joint_limit_margin, o.joint_limit_gain
+            )
+            if v_lim.any():
+                Vr = Vt[:rank]
+                dq_task = dq_task + (v_lim - Vr.T @ (Vr @ v_lim))
 
         if o.method == "pinv" or o.method == "dls":
             mode = "plain" if o.method == "pinv" else "tracking"
@@ -477,9 +520,12 @@ class AvoidanceSolver:
             )
 
         # -------- obstacle avoidance in the null space of the task
-        report = self.screen.compute(data, obs, t, o.activation_distance)
-        pairs = report.pairs
-        closest = pairs[0] if pairs else None
+        if o.multi == "closest":
+            closest = self.screen.closest_within(data, obs, t, o.activation_distance)
+            pairs = () if closest is None else (closest,)
+        else:
+            pairs = self.screen.compute(data, obs, t, o.activation_distance).pairs
+            closest = pairs[0] if pairs else None
         clearance = closest.distance if closest is not None else math.inf
         if closest is None:
             dq, scale = self._limit(dq_task)
@@ -496,20 +542,19 @@ class AvoidanceSolver:
             a, b = gains(p.distance, o)
             if a <= 0.0:
                 continue
-            Js = self.point_jacobian(p)
             speed = b * o.escape_speed
             if o.obstacle_feedforward:
                 speed += max(float(p.obstacle_velocity @ p.normal), 0.0)
             if o.formulation == "normal":
-                rows.append((p.normal @ Js)[None, :])
-                targets.append(np.array([speed]))
-                weights.append(np.array([a]))
+                rows.append(self.normal_row(p))
+                targets.append(speed)
+                weights.append(a)
             else:
                 sel = [0, 1] if self.task == "planar" else [0, 1, 2]
-                Jp = Js[sel]
-                rows.append(Jp)
-                targets.append(speed * p.normal[sel])
-                weights.append(np.full(Jp.shape[0], a))
+                Jp = self.point_jacobian(p)[sel]
+                rows.extend(Jp)
+                targets.extend((speed * p.normal[sel]).tolist())
+                weights.extend([a] * len(sel))
         if not rows:
             dq, scale = self._limit(dq_task)
             return StepResult(
@@ -518,9 +563,8 @@ class AvoidanceSolver:
                     sigma_min, c2, a0, b0, "tracking", clearance, closest, 0, scale, math.nan
                 ),
             )
-        N = np.vstack(rows)
-        target = np.concatenate(targets)
-        w = np.concatenate(weights)
+        N = np.array(rows)
+        target = np.array(targets)
         safety = o.safety_distance is not None and clearance < o.safety_distance
         if safety:
             dq = self._safety_step(J, xdot, N, target, c2)
@@ -528,7 +572,16 @@ class AvoidanceSolver:
             return StepResult(
                 dq,
                 StepDiagnostics(
-                    sigma_min, c2, a0, b0, "safety", clearance, closest, len(w), scale, math.nan
+                    sigma_min,
+                    c2,
+                    a0,
+                    b0,
+                    "safety",
+                    clearance,
+                    closest,
+                    len(weights),
+                    scale,
+                    math.nan,
                 ),
             )
         # null-space projector of the task: P = I - V_r V_r^T
@@ -538,18 +591,31 @@ class AvoidanceSolver:
             ref = N @ dq_task
         else:
             finv = np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), 0.0)
-            ref = N @ (Vt[:k].T @ (finv * utx[:k]))
-        a_max = float(np.max(w))
-        sw = np.sqrt(w / a_max)
-        M = (N @ P) * sw[:, None]
-        e = (target - ref) * sw
+            ref = N @ (Vt.T @ (finv * utx))
+        # rows weighted by sqrt(a_i / a_max); all weights equal (one pair) leaves them as is
+        a_max = max(weights)
+        M = N @ P
+        e = target - ref
+        if min(weights) < a_max:
+            sw = np.sqrt(np.array(weights) / a_max)
+            M *= sw[:, None]
+            e *= sw
         h, ns_sigma = damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
         dq = dq_task + a_max * (P @ h)
         dq, scale = self._limit(dq)
         return StepResult(
             dq,
             StepDiagnostics(
-                sigma_min, c2, a0, b0, "avoiding", clearance, closest, len(w), scale, ns_sigma
+                sigma_min,
+                c2,
+                a0,
+                b0,
+                "avoiding",
+                clearance,
+                closest,
+                len(weights),
+                scale,
+                ns_sigma,
             ),
         )
 
@@ -569,11 +635,11 @@ class AvoidanceSolver:
         return dq_avoid + P_N @ dq_task
 
     def _limit(self, dq: np.ndarray) -> tuple[np.ndarray, float]:
-        if not np.all(np.isfinite(dq)):
+        if not np.isfinite(dq).all():
             dq = np.zeros_like(dq)  # cannot happen for finite input; never return NaN
-        if not self._has_limits or self.options.method == "pinv":
+        if not self._has_limits:
             return dq, 1.0
-        ratio = float(np.max(np.abs(dq) / self.velocity_limits))
+        ratio = float((np.abs(dq) / self.velocity_limits).max())
         if ratio > 1.0:
             return dq / ratio, 1.0 / ratio
         return dq, 1.0

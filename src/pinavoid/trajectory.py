@@ -192,6 +192,12 @@ class Trajectory:
         if not path.is_file():
             raise RunFileError(str(path), "no such file")
         try:
+            is_zip = zipfile.is_zipfile(path)
+        except OSError as exc:
+            raise RunFileError(str(path), f"cannot be read ({exc.strerror or exc})") from exc
+        if not is_zip:
+            raise RunFileError(str(path), "not a readable .npz run (not a zip archive)")
+        try:
             with np.load(path, allow_pickle=False) as npz:
                 files = set(npz.files)
                 if "meta" not in files:
