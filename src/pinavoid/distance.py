@@ -145,6 +145,7 @@ class DistanceScreen:
         self._coal_caps = [coal.Capsule(c.radius, 2.0 * c.half_length) for c in caps]
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
+        self._res_spare = coal.DistanceResult()  # mesh mode: result of the closest geometry
         # Link frames are read once per distinct joint: ``H_joint[i] = oMi[joints[i]]``
         # (4x4), then every capsule frame is ``H_joint[slot] @ H_capsule_in_joint``.
         joints = sorted(set(self.joint_ids.tolist()))
@@ -222,6 +223,43 @@ class DistanceScreen:
         T_link.setTranslation(center_link)
         return T_link, T_obs
 
+    def _query(
+        self,
+        data: pin.Data,
+        link_index: int,
+        obstacles: ObstacleSet,
+        k: int,
+        center_link: np.ndarray,
+        rot_link: np.ndarray,
+        obstacle_center: np.ndarray,
+    ) -> tuple[float, coal.DistanceResult]:
+        """Coal's distance [m] and the ``DistanceResult`` holding its witness points.
+
+        In mesh mode the link's geometries are queried in turn; two preallocated results
+        are swapped so that the returned one belongs to the closest geometry (no copies).
+        The result is valid until the next query.
+        """
+        T_link, T_obs = self._place(rot_link, center_link, obstacles, k, obstacle_center)
+        geom_obs = obstacles.geometries[k]
+        if self.geometry == "capsule":
+            res = self._res
+            res.clear()
+            d = coal.distance(self._coal_caps[link_index], T_link, geom_obs, T_obs, self._req, res)
+            return d, res
+        best, spare = self._res, self._res_spare
+        d = math.inf
+        oMi = data.oMi[int(self.joint_ids[link_index])]
+        for geom, placement in self._mesh_geoms[link_index]:
+            M = oMi * placement
+            T_link.setRotation(M.rotation)
+            T_link.setTranslation(M.translation)
+            spare.clear()
+            di = coal.distance(geom, T_link, geom_obs, T_obs, self._req, spare)
+            if di < d:
+                d = di
+                best, spare = spare, best
+        return d, best
+
     def narrow_distance(
         self,
         data: pin.Data,
@@ -235,62 +273,31 @@ class DistanceScreen:
         """Coal's exact distance between link ``link_index`` and obstacle ``k`` [m], only.
 
         The same Coal query as :meth:`pair` (so the same value), without building the
-        witness points, normal and :class:`PairDistance`: used to rank candidates, the
-        winner is then passed to :meth:`pair`.
+        witness points, normal and :class:`PairDistance`.
         """
-        T_link, T_obs = self._place(rot_link, center_link, obstacles, k, obstacle_center)
-        geom_obs = obstacles.geometries[k]
-        res = self._res
-        if self.geometry == "capsule":
-            res.clear()
-            return coal.distance(
-                self._coal_caps[link_index], T_link, geom_obs, T_obs, self._req, res
-            )
-        d = math.inf
-        oMi = data.oMi[int(self.joint_ids[link_index])]
-        for geom, placement in self._mesh_geoms[link_index]:
-            M = oMi * placement
-            T_link.setRotation(M.rotation)
-            T_link.setTranslation(M.translation)
-            res.clear()
-            d = min(d, coal.distance(geom, T_link, geom_obs, T_obs, self._req, res))
-        return d
+        return self._query(data, link_index, obstacles, k, center_link, rot_link, obstacle_center)[
+            0
+        ]
 
-    def pair(
+    def _record(
         self,
         data: pin.Data,
         link_index: int,
-        obstacles: ObstacleSet,
         k: int,
-        center_link: np.ndarray,
+        d: float,
+        res: coal.DistanceResult,
         rot_link: np.ndarray,
-        obstacle_center: np.ndarray,
         obstacle_velocity: np.ndarray,
     ) -> PairDistance:
-        """Exact Coal distance between link ``link_index`` and obstacle ``k``."""
-        T_link, T_obs = self._place(rot_link, center_link, obstacles, k, obstacle_center)
-        geom_obs = obstacles.geometries[k]
-        res = self._res
-        if self.geometry == "capsule":
-            res.clear()
-            d = coal.distance(self._coal_caps[link_index], T_link, geom_obs, T_obs, self._req, res)
-            p1 = np.array(res.getNearestPoint1())
-            p2 = np.array(res.getNearestPoint2())
-            nrm = -np.array(res.normal)
-        else:
-            d = math.inf
-            oMi = data.oMi[int(self.joint_ids[link_index])]
-            for geom, placement in self._mesh_geoms[link_index]:
-                M = oMi * placement
-                T_link.setRotation(M.rotation)
-                T_link.setTranslation(M.translation)
-                res.clear()
-                di = coal.distance(geom, T_link, geom_obs, T_obs, self._req, res)
-                if di < d:
-                    d = di
-                    p1 = np.array(res.getNearestPoint1())
-                    p2 = np.array(res.getNearestPoint2())
-                    nrm = -np.array(res.normal)
+        """Build the :class:`PairDistance` of a query from its Coal result.
+
+        The normal is Coal's (from the obstacle to the link); where Coal gives none, the
+        direction between the witness points, and where those coincide, a unit vector
+        perpendicular to the link axis (documented fallback).
+        """
+        p1 = np.array(res.getNearestPoint1())
+        p2 = np.array(res.getNearestPoint2())
+        nrm = -np.array(res.normal)
         nn = math.sqrt(float(nrm @ nrm))
         if not (nn > 1e-9 and math.isfinite(nn)):
             diff = p1 - p2
@@ -299,11 +306,7 @@ class DistanceScreen:
         else:
             nrm = nrm / nn
         cap = self.robot.capsules[link_index]
-        oMf = data.oMf[cap.frame_id] if len(data.oMf) > cap.frame_id else None
-        if oMf is None:
-            local = p1.copy()
-        else:
-            local = oMf.actInv(p1)
+        local = data.oMf[cap.frame_id].actInv(p1)
         return PairDistance(
             float(d),
             cap.link,
@@ -317,6 +320,21 @@ class DistanceScreen:
             np.array(obstacle_velocity, dtype=float),
         )
 
+    def pair(
+        self,
+        data: pin.Data,
+        link_index: int,
+        obstacles: ObstacleSet,
+        k: int,
+        center_link: np.ndarray,
+        rot_link: np.ndarray,
+        obstacle_center: np.ndarray,
+        obstacle_velocity: np.ndarray,
+    ) -> PairDistance:
+        """Exact Coal distance between link ``link_index`` and obstacle ``k``, with witnesses."""
+        d, res = self._query(data, link_index, obstacles, k, center_link, rot_link, obstacle_center)
+        return self._record(data, link_index, k, d, res, rot_link, obstacle_velocity)
+
     # ------------------------------------------------------------------ queries
     def _candidates(self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float):
         """Link frames, obstacle positions and the pairs that survive the slab screen."""
@@ -327,13 +345,37 @@ class DistanceScreen:
         li, ki = np.nonzero(mask)
         return centers, rotations, pos, li.tolist(), ki.tolist()
 
+    def _winner(
+        self,
+        data,
+        obstacles: ObstacleSet,
+        t: float,
+        link_index: int,
+        k: int,
+        centers,
+        rotations,
+        pos,
+    ) -> PairDistance:
+        """The full record of the pair that won a search (one more Coal query)."""
+        return self.pair(
+            data,
+            link_index,
+            obstacles,
+            k,
+            centers[link_index],
+            rotations[link_index],
+            pos[k],
+            obstacles.velocities(t)[k],
+        )
+
     def compute(
         self, data: pin.Data, obstacles: ObstacleSet, t: float, within: float
     ) -> DistanceReport:
         """All pairs within ``within`` [m] at the kinematic state in ``data``.
 
         ``data`` must hold forward kinematics and frame placements for the configuration
-        (``pin.forwardKinematics`` + ``pin.updateFramePlacements``).
+        (``pin.forwardKinematics`` + ``pin.updateFramePlacements``). One Coal query per
+        pair that survives the screen; records are built only for pairs within range.
         """
         n_obs = len(obstacles)
         n_pairs = self.n_links * n_obs
@@ -343,10 +385,10 @@ class DistanceScreen:
         vel = obstacles.velocities(t)
         pairs = []
         for link_index, k in zip(li, ki, strict=True):
-            c, R, p = centers[link_index], rotations[link_index], pos[k]
-            # distance first; the full record only for pairs that are within range
-            if self.narrow_distance(data, link_index, obstacles, k, c, R, p) <= within:
-                pairs.append(self.pair(data, link_index, obstacles, k, c, R, p, vel[k]))
+            R = rotations[link_index]
+            d, res = self._query(data, link_index, obstacles, k, centers[link_index], R, pos[k])
+            if d <= within:
+                pairs.append(self._record(data, link_index, k, d, res, R, vel[k]))
         pairs.sort(key=lambda p: p.distance)
         return DistanceReport(tuple(pairs), n_pairs, n_pairs - len(li), len(li), within)
 
@@ -371,18 +413,7 @@ class DistanceScreen:
                 best_d, best = d, i
         if best < 0 or not best_d <= within:
             return None
-        link_index, k = li[best], ki[best]
-        vel = obstacles.velocities(t)
-        return self.pair(
-            data,
-            link_index,
-            obstacles,
-            k,
-            centers[link_index],
-            rotations[link_index],
-            pos[k],
-            vel[k],
-        )
+        return self._winner(data, obstacles, t, li[best], ki[best], centers, rotations, pos)
 
     def closest(
         self, data: pin.Data, obstacles: ObstacleSet, t: float
@@ -393,8 +424,7 @@ class DistanceScreen:
         centers, rotations = self.link_frames(data)
         pos = obstacles.positions(t)
         o_link = self.obstacle_in_link(centers, rotations, pos)
-        lb = self.lower_bounds(o_link, obstacles.bounding_radii)
-        flat = lb.reshape(-1)
+        flat = self.lower_bounds(o_link, obstacles.bounding_radii).reshape(-1)
         n_obs = len(obstacles)
 
         def exact(idx: int) -> float:
@@ -410,8 +440,7 @@ class DistanceScreen:
         calls = 1
         cand = np.flatnonzero(flat <= best_d)
         order = cand[np.argsort(flat[cand])].tolist()
-        bounds = flat[order].tolist()
-        for idx, bound in zip(order, bounds, strict=True):
+        for idx, bound in zip(order, flat[order].tolist(), strict=True):
             if bound > best_d:
                 break
             if idx == first:
@@ -421,18 +450,7 @@ class DistanceScreen:
             if d < best_d:
                 best_d, best = d, idx
         link_index, k = divmod(best, n_obs)
-        vel = obstacles.velocities(t)
-        pd = self.pair(
-            data,
-            link_index,
-            obstacles,
-            k,
-            centers[link_index],
-            rotations[link_index],
-            pos[k],
-            vel[k],
-        )
-        return pd, calls
+        return self._winner(data, obstacles, t, link_index, k, centers, rotations, pos), calls
 
 
 def _prepare(robot: Robot, q, obstacles, t: float):

@@ -645,40 +645,47 @@ class _CapturedStderr:
         return ""
 
 
+def _parse_urdf(path: Path, call, failed: str):
+    """Run a Pinocchio URDF call, turning a failure or a reported error into a URDFError.
+
+    urdfdom prints its errors on stderr and drops some invalid elements (an empty
+    ``<geometry>``, ...) without failing; a dropped collision element would leave a link
+    unprotected, so a reported error fails too.
+    """
+    with _CapturedStderr() as err:
+        try:
+            out, failure = call(), None
+        except Exception as exc:
+            out, failure = None, exc
+    reported = err.first_error()
+    if failure is not None:
+        detail = reported or " ".join(str(failure).split())
+        raise URDFError(str(path), failed.format(detail=detail)) from failure
+    if reported:
+        raise URDFError(str(path), f"the URDF parser reported: {reported}")
+    return out
+
+
 def _build_from_urdf(path: Path, package_dirs: Sequence[str] | None):
     _check_urdf_xml(path)
     dirs = [str(d) for d in (package_dirs or [])]
     dirs.append(str(path.parent))
-    with _CapturedStderr() as err:
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:
-            model, failure = None, exc
-    if model is None:
-        detail = err.first_error() or str(failure).strip()
-        raise URDFError(str(path), f"Pinocchio could not parse it: {detail}") from failure
-    if err.first_error():
-        # urdfdom reports some invalid elements (an empty <geometry>, ...) and drops them;
-        # a dropped collision element would leave a link unprotected, so fail clearly
-        raise URDFError(str(path), f"the URDF parser reported: {err.first_error()}")
+    model = _parse_urdf(
+        path, lambda: pin.buildModelFromUrdf(str(path)), "Pinocchio could not parse it: {detail}"
+    )
     geoms = []
-    for kind in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
-        with _CapturedStderr() as err:
-            try:
-                geoms.append(pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs))
-                failure = None
-            except Exception as exc:
-                failure = exc
-        if failure is None and err.first_error():
-            raise URDFError(str(path), f"the URDF parser reported: {err.first_error()}")
-        if failure is not None:
-            label = "collision" if kind == pin.GeometryType.COLLISION else "visual"
-            detail = err.first_error() or " ".join(str(failure).split())
-            raise URDFError(
-                str(path),
-                f"its {label} geometry could not be loaded ({detail}); "
+    for kind, label in (
+        (pin.GeometryType.COLLISION, "collision"),
+        (pin.GeometryType.VISUAL, "visual"),
+    ):
+        geoms.append(
+            _parse_urdf(
+                path,
+                lambda kind=kind: pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs),
+                f"its {label} geometry could not be loaded ({{detail}}); "
                 f"mesh paths are resolved through package_dirs={dirs}",
-            ) from failure
+            )
+        )
     return model, geoms[0], geoms[1]
 
 

@@ -264,9 +264,8 @@ def simulate(
         rec["mode"][i] = mode_code[diag.mode]
         if k_obs:
             rec["obstacle_pos"][i] = obs.positions(t)
-            pair = diag.closest
-            if pair is None:
-                pin.updateFramePlacements(model, data)
+            pair = diag.closest  # the closest pair when one is within the activation distance
+            if pair is None:  # the step left q's kinematics (frames included) in `data`
                 pair, _ = solver.screen.closest(data, obs, t)
             if pair is not None:
                 rec["clearance"][i] = pair.distance
@@ -277,7 +276,8 @@ def simulate(
         if i < n:
             q = pin.integrate(model, q, dq * dt)
             if clamp:
-                q = np.minimum(np.maximum(q, lo), hi)  # np.clip, without its wrapper's cost
+                # guard against rounding in q + dq*dt (clamp_step already kept the step inside)
+                q = np.minimum(np.maximum(q, lo), hi)
         if progress is not None and (i % report_every == 0 or i == n):
             progress(i / n if n else 1.0)
     wall = time.perf_counter() - wall0

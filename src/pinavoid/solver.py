@@ -101,7 +101,8 @@ class SolverOptions:
         ns_c0: maximum damping of the avoidance inverse [m/rad].
         ns_damping_law: damping law of the avoidance inverse (default C¹ ``"quadratic"``).
         max_joint_speed: uniform joint speed limit [rad/s] (``None``: none).
-        use_velocity_limits: also respect the URDF velocity limits.
+        use_velocity_limits: also respect the URDF velocity limits (not with ``"pinv"``,
+            the unlimited reference; ``max_joint_speed`` applies to every method).
         joint_limit_margin: distance to a position limit [rad or m] below which a
             null-space velocity pushes the joint back (``None``: off; see
             :func:`pinavoid.limits.joint_limit_velocity`).
@@ -391,16 +392,12 @@ class AvoidanceSolver:
         nv = robot.nv
         self._eye = np.eye(nv)
         limits = np.full(nv, np.inf)
-        if self.options.use_velocity_limits:
+        # the plain pseudo-inverse (the paper's "before" runs) ignores the URDF limits; an
+        # explicit max_joint_speed applies to every method
+        if self.options.use_velocity_limits and self.options.method != "pinv":
             limits = np.minimum(limits, robot.velocity_limits)
         if self.options.max_joint_speed is not None:
             limits = np.minimum(limits, self.options.max_joint_speed)
-        if self.options.method == "pinv":
-            # the plain pseudo-inverse ("before" runs) ignores the URDF limits; an explicit
-            # max_joint_speed still applies
-            limits = np.full(
-                nv, np.inf if self.options.max_joint_speed is None else self.options.max_joint_speed
-            )
         self.velocity_limits = limits
         self._has_limits = bool(np.any(np.isfinite(limits)))
         self._q_lo, self._q_hi = robot.position_limits
@@ -497,10 +494,8 @@ class AvoidanceSolver:
         utx = U.T @ xdot
         # DLS factors s / (s^2 + C^2), or the pseudo-inverse's 1/s above the rank tolerance
         c2 = damping(sigma_min, o.sigma0, o.c0, o.damping_law) if o.damps else 0.0
-        if c2 > 0:
-            f = S / (S * S + c2)
-        else:
-            f = np.array([1.0 / s if s > tol else 0.0 for s in S.tolist()])
+        finv = np.array([1.0 / s if s > tol else 0.0 for s in S.tolist()])
+        f = S / (S * S + c2) if c2 > 0 else finv
         dq_task = Vt.T @ (f * utx)
         if o.joint_limit_margin is not None and o.method != "pinv":
             # push away from the position limits inside the task's null space (P v)
@@ -513,11 +508,7 @@ class AvoidanceSolver:
 
         if o.method == "pinv" or o.method == "dls":
             mode = "plain" if o.method == "pinv" else "tracking"
-            dq, scale = self._limit(dq_task)
-            return StepResult(
-                dq,
-                StepDiagnostics(sigma_min, c2, 0.0, 0.0, mode, math.inf, None, 0, scale, math.nan),
-            )
+            return self._result(dq_task, sigma_min, c2, 0.0, 0.0, mode, math.inf, None, 0)
 
         # -------- obstacle avoidance in the null space of the task
         if o.multi == "closest":
@@ -528,17 +519,10 @@ class AvoidanceSolver:
             closest = pairs[0] if pairs else None
         clearance = closest.distance if closest is not None else math.inf
         if closest is None:
-            dq, scale = self._limit(dq_task)
-            return StepResult(
-                dq,
-                StepDiagnostics(
-                    sigma_min, c2, 0.0, 0.0, "tracking", clearance, None, 0, scale, math.nan
-                ),
-            )
+            return self._result(dq_task, sigma_min, c2, 0.0, 0.0, "tracking", clearance, None, 0)
         a0, b0 = gains(clearance, o)
-        selected = pairs if o.multi == "all" else pairs[:1]
         rows, targets, weights = [], [], []
-        for p in selected:
+        for p in pairs:  # one pair for multi="closest", every pair in range for "all"
             a, b = gains(p.distance, o)
             if a <= 0.0:
                 continue
@@ -556,33 +540,14 @@ class AvoidanceSolver:
                 targets.extend((speed * p.normal[sel]).tolist())
                 weights.extend([a] * len(sel))
         if not rows:
-            dq, scale = self._limit(dq_task)
-            return StepResult(
-                dq,
-                StepDiagnostics(
-                    sigma_min, c2, a0, b0, "tracking", clearance, closest, 0, scale, math.nan
-                ),
-            )
+            return self._result(dq_task, sigma_min, c2, a0, b0, "tracking", clearance, closest, 0)
         N = np.array(rows)
         target = np.array(targets)
         safety = o.safety_distance is not None and clearance < o.safety_distance
         if safety:
             dq = self._safety_step(J, xdot, N, target, c2)
-            dq, scale = self._limit(dq)
-            return StepResult(
-                dq,
-                StepDiagnostics(
-                    sigma_min,
-                    c2,
-                    a0,
-                    b0,
-                    "safety",
-                    clearance,
-                    closest,
-                    len(weights),
-                    scale,
-                    math.nan,
-                ),
+            return self._result(
+                dq, sigma_min, c2, a0, b0, "safety", clearance, closest, len(weights)
             )
         # null-space projector of the task: P = I - V_r V_r^T
         Vr = Vt[:rank]
@@ -590,7 +555,6 @@ class AvoidanceSolver:
         if o.nullspace_reference == "J1":
             ref = N @ dq_task
         else:
-            finv = np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), 0.0)
             ref = N @ (Vt.T @ (finv * utx))
         # rows weighted by sqrt(a_i / a_max); all weights equal (one pair) leaves them as is
         a_max = max(weights)
@@ -602,20 +566,19 @@ class AvoidanceSolver:
             e *= sw
         h, ns_sigma = damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
         dq = dq_task + a_max * (P @ h)
+        return self._result(
+            dq, sigma_min, c2, a0, b0, "avoiding", clearance, closest, len(weights), ns_sigma
+        )
+
+    def _result(
+        self, dq, sigma_min, c2, a, b, mode, clearance, closest, n_active, ns_sigma=math.nan
+    ) -> StepResult:
+        """Apply the joint speed limits and package the step's diagnostics."""
         dq, scale = self._limit(dq)
         return StepResult(
             dq,
             StepDiagnostics(
-                sigma_min,
-                c2,
-                a0,
-                b0,
-                "avoiding",
-                clearance,
-                closest,
-                len(weights),
-                scale,
-                ns_sigma,
+                sigma_min, c2, a, b, mode, clearance, closest, n_active, scale, ns_sigma
             ),
         )
 
