@@ -131,8 +131,16 @@ def test_cli_reports_the_key_path_and_fails(tmp_path):
 
 
 def test_the_documented_complete_example_parses_and_runs(tmp_path):
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario_format.md").read_text()
+    doc = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     text = doc.split("```toml\n", 1)[1].split("```", 1)[0]
+    # the example documents every solver option
+    from dataclasses import fields
+
+    from pinavoid.solver import SolverOptions
+
+    solver_section = text.split("[solver]", 1)[1].split("[variants", 1)[0]
+    for f in fields(SolverOptions):
+        assert f"\n{f.name} = " in solver_section, f.name
     (tmp_path / "meshes").mkdir()
     sub = tmp_path / "sc"
     sub.mkdir()

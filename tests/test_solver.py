@@ -1,11 +1,11 @@
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from pinavoid import InvalidInput
 from pinavoid.distance import min_distance
 from pinavoid.obstacles import Sphere
 from pinavoid.solver import AvoidanceSolver, SolverOptions, damped_inverse_apply, damping, gains
+from references import finite_difference_point_jacobian
 
 Q_PAPER = np.deg2rad([60, -60, -120])
 OBSTACLE = Sphere((0.085, 0.05), 0.04)
@@ -102,19 +102,8 @@ def test_point_jacobian_matches_finite_differences(panda, rng):
         pair = min_distance(panda, q, obs)
         Js = solver.point_jacobian(pair)
         # S is fixed in its link: move q and track the same material point
-        model, data = panda.model, panda.model.createData()
-        pin.forwardKinematics(model, data, q)
-        local = data.oMi[pair.joint_id].actInv(pair.point_link)
-        fd = np.zeros((3, panda.nv))
-        eps = 1e-6
-        for i in range(panda.nv):
-            dq = np.zeros(panda.nv)
-            dq[i] = eps
-            pin.forwardKinematics(model, data, pin.integrate(model, q, dq))
-            p1 = data.oMi[pair.joint_id].act(local)
-            pin.forwardKinematics(model, data, pin.integrate(model, q, -dq))
-            p0 = data.oMi[pair.joint_id].act(local)
-            fd[:, i] = (p1 - p0) / (2 * eps)
+        fd = finite_difference_point_jacobian(panda, q, pair.joint_id, pair.point_link)
+        np.testing.assert_allclose(solver.normal_row(pair), pair.normal @ fd, atol=1e-7)
         np.testing.assert_allclose(Js, fd, atol=1e-7)
 
 
@@ -277,3 +266,19 @@ def test_coincident_obstacles_and_zero_length_link_stay_finite(r3):
     solver = AvoidanceSolver(robot, "planar", SolverOptions(multi="all"))
     dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), [Sphere(j2, 0.02)])
     assert np.all(np.isfinite(dq)) and diag.clearance < 0
+
+
+def test_joint_limit_push_acts_in_the_null_space(panda):
+    lo, hi = panda.position_limits
+    q = panda.q0.copy()
+    q[2] = hi[2] - 0.02  # joint 3 close to its upper limit
+    xdot = np.array([0.02, 0.0, 0.0])
+    base = AvoidanceSolver(panda, "position", SolverOptions(method="dls"))
+    push = AvoidanceSolver(panda, "position", SolverOptions(method="dls", joint_limit_margin=0.1))
+    dq0 = base.step(q, xdot).dq
+    dq1 = push.step(q, xdot).dq
+    J = base.task_jacobian(q)
+    np.testing.assert_allclose(J @ dq1, J @ dq0, atol=1e-12)  # the task is untouched
+    assert dq1[2] < dq0[2]  # joint 3 is pushed away from its upper limit
+    with pytest.raises(InvalidInput, match="joint_limit_margin"):
+        SolverOptions(joint_limit_margin=0.0)

@@ -16,6 +16,7 @@ from pinavoid.obstacles import Sphere
 from pinavoid.scenario import load_scenario, shipped_scenarios
 from pinavoid.simulate import Task, simulate
 from pinavoid.solver import AvoidanceSolver, SolverOptions
+from references import finite_difference_point_jacobian
 
 CLEARANCE_MIN = 0.010  # [m]
 EE_ERROR_MAX = 0.002  # [m]
@@ -114,7 +115,6 @@ def test_position_limits_hold_when_the_task_drives_into_them():
 def test_mark_point_jacobian_matches_finite_differences(name, rng):
     robot = pinavoid.load_robot(name)
     solver = AvoidanceSolver(robot, "pose")
-    model, data = robot.model, robot.model.createData()
     lo, hi = robot.position_limits
     lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
     for _ in range(4):
@@ -125,16 +125,6 @@ def test_mark_point_jacobian_matches_finite_differences(name, rng):
         solver.step(q, np.zeros(6), obs)
         pair = min_distance(robot, q, obs)
         Js = solver.point_jacobian(pair)
-        pin.forwardKinematics(model, data, q)
-        local = data.oMi[pair.joint_id].actInv(pair.point_link)
-        fd = np.zeros((3, robot.nv))
-        eps = 1e-6
-        for i in range(robot.nv):
-            d = np.zeros(robot.nv)
-            d[i] = eps
-            pin.forwardKinematics(model, data, pin.integrate(model, q, d))
-            p1 = data.oMi[pair.joint_id].act(local)
-            pin.forwardKinematics(model, data, pin.integrate(model, q, -d))
-            p0 = data.oMi[pair.joint_id].act(local)
-            fd[:, i] = (p1 - p0) / (2 * eps)
+        fd = finite_difference_point_jacobian(robot, q, pair.joint_id, pair.point_link)
+        np.testing.assert_allclose(solver.normal_row(pair), pair.normal @ fd, atol=1e-7)
         np.testing.assert_allclose(Js, fd, atol=1e-7)
