@@ -19,3 +19,32 @@ def finite_difference_point_jacobian(robot, q, joint_id, point_world, eps=1e-6):
         p0 = data.oMi[joint_id].act(local)
         fd[:, i] = (p1 - p0) / (2 * eps)
     return fd
+
+
+def closest_series(robot, t, q, obstacles):
+    """The run-file series of the closest pair along ``q(t)``, from ``min_distance``.
+
+    Returns the ``clearance``, ``link_index``, ``obstacle_index``, ``point_s``,
+    ``point_obstacle`` and ``obstacle_pos`` arrays of a :class:`pinavoid.trajectory.Trajectory`.
+    """
+    from pinavoid.distance import min_distance
+
+    n = len(t)
+    out = {
+        "clearance": np.full(n, np.inf),
+        "link_index": np.full(n, -1),
+        "obstacle_index": np.full(n, -1),
+        "point_s": np.full((n, 3), np.nan),
+        "point_obstacle": np.full((n, 3), np.nan),
+        "obstacle_pos": np.zeros((n, len(obstacles), 3)),
+    }
+    for i, (ti, qi) in enumerate(zip(t, q, strict=True)):
+        out["obstacle_pos"][i] = np.reshape([o.position(ti) for o in obstacles], (-1, 3))
+        pair = min_distance(robot, qi, obstacles, ti)
+        if pair is not None:
+            out["clearance"][i] = pair.distance
+            out["link_index"][i] = pair.link_index
+            out["obstacle_index"][i] = pair.obstacle_index
+            out["point_s"][i] = pair.point_link
+            out["point_obstacle"][i] = pair.point_obstacle
+    return out

@@ -10,7 +10,6 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from pinavoid import InvalidInput, load_robot
-from pinavoid.distance import min_distance
 from pinavoid.obstacles import Box, Sphere, obstacle_to_dict
 from pinavoid.trajectory import SERIES, Trajectory
 from pinavoid.viz.figures import (
@@ -20,6 +19,7 @@ from pinavoid.viz.figures import (
     plot_sigma_min,
     scenario_figures,
 )
+from references import closest_series
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 OPTIONS = {"d1": 0.03, "d2": 0.015, "sigma0": 0.02}
@@ -35,23 +35,11 @@ def synthetic_run(
     dq = np.gradient(q, t, axis=0)
     ee = np.array([robot.ee_position(qi) for qi in q])
     ee_ref = ee + np.array([0.002, -0.001, 0.0])
-    clearance = np.full(n, np.inf)
-    link_index = np.full(n, -1)
-    obstacle_index = np.full(n, -1)
-    point_s = np.full((n, 3), np.nan)
-    point_obstacle = np.full((n, 3), np.nan)
-    obstacle_pos = np.zeros((n, len(obstacles), 3))
-    sigma = np.empty(n)
-    for i, (ti, qi) in enumerate(zip(t, q, strict=True)):
-        obstacle_pos[i] = [o.position(ti) for o in obstacles]
-        pair = min_distance(robot, qi, obstacles, ti)
-        if pair is not None:
-            clearance[i] = pair.distance
-            link_index[i] = pair.link_index
-            obstacle_index[i] = pair.obstacle_index
-            point_s[i] = pair.point_link
-            point_obstacle[i] = pair.point_obstacle
-        sigma[i] = np.linalg.svd(robot.frame_jacobian(qi)[rows], compute_uv=False).min()
+    closest = closest_series(robot, t, q, obstacles)
+    clearance = closest["clearance"]
+    sigma = np.array(
+        [np.linalg.svd(robot.frame_jacobian(qi)[rows], compute_uv=False).min() for qi in q]
+    )
     mode = np.where(clearance < OPTIONS["d1"], 1, 0)
     series = {
         "t": t,
@@ -59,17 +47,16 @@ def synthetic_run(
         "dq": dq,
         "ee": ee,
         "ee_ref": ee_ref,
-        "clearance": clearance,
-        "link_index": link_index,
-        "obstacle_index": obstacle_index,
-        "point_s": point_s,
-        "point_obstacle": point_obstacle,
+        **{
+            k: closest[k]
+            for k in ("clearance", "link_index", "obstacle_index", "point_s", "point_obstacle")
+        },
         "sigma_min": sigma,
         "damping": np.zeros(n),
         "gain_a": np.zeros(n),
         "gain_b": np.zeros(n),
         "mode": mode,
-        "obstacle_pos": obstacle_pos,
+        "obstacle_pos": closest["obstacle_pos"],
     }
     assert set(series) == set(SERIES)
     meta = {

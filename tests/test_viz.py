@@ -26,7 +26,6 @@ from pinavoid import (
     RunFileError,
     ViewerError,
 )
-from pinavoid.distance import min_distance
 from pinavoid.obstacles import Box, Sphere, obstacle_to_dict
 from pinavoid.trajectory import SERIES, Trajectory
 from pinavoid.viz.meshcat_play import (
@@ -39,6 +38,7 @@ from pinavoid.viz.meshcat_play import (
     stop_servers,
     zones,
 )
+from references import closest_series
 
 D1, D2 = 0.03, 0.015
 Q0_DEG = (60.0, -60.0, -120.0)
@@ -57,38 +57,23 @@ def make_run(robot, *, n=401, duration=4.0, kind="planar", obstacles=None, q1_de
     q0[:3], q1[:3] = np.radians(Q0_DEG), np.radians(q1_deg)
     q = (1 - s) * q0 + s * q1
     ee = np.array([robot.ee_position(qi) for qi in q])
-    clearance = np.full(n, np.inf)
-    link_index = np.full(n, -1)
-    obstacle_index = np.full(n, -1)
-    point_s = np.full((n, 3), np.nan)
-    point_obstacle = np.full((n, 3), np.nan)
-    obstacle_pos = np.zeros((n, len(obstacles), 3))
-    for i, (ti, qi) in enumerate(zip(t, q, strict=True)):
-        obstacle_pos[i] = np.reshape([o.position(ti) for o in obstacles], (-1, 3))
-        pair = min_distance(robot, qi, obstacles, ti)
-        if pair is not None:
-            clearance[i] = pair.distance
-            link_index[i] = pair.link_index
-            obstacle_index[i] = pair.obstacle_index
-            point_s[i] = pair.point_link
-            point_obstacle[i] = pair.point_obstacle
+    closest = closest_series(robot, t, q, obstacles)
     series = {
         "t": t,
         "q": q,
         "dq": np.gradient(q, t, axis=0) if n > 1 else np.zeros_like(q),
         "ee": ee,
         "ee_ref": ee + np.array([0.002, -0.001, 0.0]),
-        "clearance": clearance,
-        "link_index": link_index,
-        "obstacle_index": obstacle_index,
-        "point_s": point_s,
-        "point_obstacle": point_obstacle,
+        **{
+            k: closest[k]
+            for k in ("clearance", "link_index", "obstacle_index", "point_s", "point_obstacle")
+        },
         "sigma_min": np.ones(n),
         "damping": np.zeros(n),
         "gain_a": np.zeros(n),
         "gain_b": np.zeros(n),
         "mode": np.zeros(n, dtype=int),
-        "obstacle_pos": obstacle_pos,
+        "obstacle_pos": closest["obstacle_pos"],
     }
     assert set(series) == set(SERIES)
     meta = {
