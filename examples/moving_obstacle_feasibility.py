@@ -7,7 +7,10 @@ through a link. Staying collision-free therefore needs, at every instant, a conf
 with the end effector on its reference, no contact, and the obstacle still inside the
 loop. This script scans the end effector's whole self-motion manifold (all q1, both
 elbow branches of the remaining 2R) at each instant and reports when no such
-configuration exists any more.
+configuration exists any more. It also prints how many of the sampled configurations
+(q1, elbow branch) reach the end-effector point and how many of those touch no link:
+reaching is never the problem; from 6.25 s thousands of configurations reach the point and
+most of them are contact-free, but none keeps the obstacle inside the loop any more.
 
 Run: ``python examples/moving_obstacle_feasibility.py``
 """
@@ -66,19 +69,45 @@ def best_enclosing_clearance(ee, obstacle, n_q1=3600):
     return best
 
 
+def reaching_configurations(ee, obstacle, n_q1=3600):
+    """Reaching and contact-free counts among the ``2 * n_q1`` sampled configurations.
+
+    The configurations are (q1, elbow branch of the remaining 2R); returns how many reach
+    ``ee`` and how many of those touch no link (whether the obstacle is encircled or not).
+    """
+    reach = free = 0
+    for q1 in np.linspace(-np.pi, np.pi, n_q1, endpoint=False):
+        p1 = L * np.array([np.cos(q1), np.sin(q1)])
+        d = ee - p1
+        r = np.linalg.norm(d)
+        if r > 2 * L or r < 1e-12:
+            continue
+        h = np.sqrt(max(L * L - (r / 2) ** 2, 0.0))
+        mid, perp = p1 + d / 2, np.array([-d[1], d[0]]) / r
+        for sign in (1.0, -1.0):
+            pts = [np.zeros(2), p1, mid + sign * h * perp, ee]
+            reach += 1
+            clear = min(_seg_dist(obstacle, pts[i], pts[i + 1]) for i in range(3))
+            free += bool(clear - R_LINK - R_OBS > 0)
+    return reach, free
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dt", type=float, default=0.1, help="time step of the scan [s]")
     args = ap.parse_args(argv)
     ee0, v_ee = np.array([0.2, 0.0]), np.array([0.03, 0.0])
     c0, v_obs = np.array([0.085, 0.05]), np.array([0.045, 0.01])
-    print(" t [s]   best clearance with the obstacle still encircled [mm]")
+    print(" t [s]   best clearance, obstacle encircled [mm]   reaching / contact-free of 7200")
     first_infeasible = None
     for t in np.arange(0.0, 7.0 + 1e-9, args.dt):
-        best = best_enclosing_clearance(ee0 + v_ee * t, c0 + v_obs * t)
+        ee = ee0 + v_ee * t
+        best = best_enclosing_clearance(ee, c0 + v_obs * t)
         if best < 0 and first_infeasible is None:
             first_infeasible = t
-        print(f"{t:6.2f}   {best * 1e3:9.2f}" if np.isfinite(best) else f"{t:6.2f}   none reaches")
+        n_reach, n_free = reaching_configurations(ee, c0 + v_obs * t)
+        clear = f"{best * 1e3:9.2f}" if np.isfinite(best) else "     none encircles the obstacle"
+        print(f"{t:6.2f}   {clear:<32s}   {n_reach:5d} / {n_free:5d}")
     if first_infeasible is None:
         print("a collision-free configuration exists at every instant")
     else:

@@ -8,6 +8,7 @@ message.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -74,11 +75,15 @@ def assert_cli_error(proc: subprocess.CompletedProcess, *needles: str) -> str:
     errors = [ln for ln in proc.stderr.splitlines() if ln.startswith("pinavoid: error:")]
     assert len(errors) == 1, proc.stderr
     line = errors[0]
-    # nothing else: no parser chatter from C++ (the reproduce banner is allowed)
+    # nothing else: no parser chatter from C++ (the reproduce banner, warnings and the
+    # progress bars of runs that failed after simulating are allowed)
     others = [
         ln
         for ln in proc.stderr.splitlines()
-        if ln.strip() and ln != line and not ln.startswith("pinavoid 0")
+        if ln.strip()
+        and ln != line
+        and not ln.startswith(("pinavoid 0", "pinavoid: warning:"))
+        and not (ln.startswith("  ") and ln.rstrip().endswith("%"))
     ]
     assert not others, proc.stderr
     for n in needles:
@@ -286,7 +291,7 @@ def test_cli_scenario_nan_in_q0(tmp_path):
 
 def test_cli_scenario_wrong_q0_size(tmp_path):
     text = BASE_SCENARIO.replace("q0_deg = [60.0, -60.0, -120.0]", "q0 = [1.0, 0.5]")
-    _run_bad(tmp_path, text, "q0", "expected 3 entries", "got 2")
+    _run_bad(tmp_path, text, "q0", "expected 3 values", "got 2")
 
 
 def test_cli_scenario_inf_obstacle_centre(tmp_path):
@@ -464,7 +469,7 @@ BAD_RUNS = {
     "wrong_format": (_wrong_format, "other/9"),
     "missing_series": (_missing_series, "missing series ['q']"),
     "text": (lambda g, d: _text(d), "not a readable"),
-    "bad_meta_json": (_bad_meta_json, "not a readable"),
+    "bad_meta_json": (_bad_meta_json, "meta is not JSON"),
     "ragged": (_ragged, "['q']"),
 }
 
@@ -573,7 +578,9 @@ def test_api_urdf_unsupported_joint_type(tmp_path):
     p.write_text(
         _urdf('<link name="base"/><link name="l1"/>' + _JOINT.replace("revolute", "floating"))
     )
-    with pytest.raises(InvalidInput, match="nq == nv"):
+    # a floating joint in a URDF chain is not an arm joint (pinavoid's floating base is the
+    # `base` option): refused, whichever of the two checks fires first
+    with pytest.raises((InvalidInput, URDFError), match=r"nq == nv|no movable joint"):
         pinavoid.load_robot(p)
 
 
@@ -774,3 +781,242 @@ def test_every_error_is_a_pinavoid_error():
         URDFError,
     ):
         assert issubclass(cls, PinavoidError)
+
+
+# ----------------------------------------------------------------------------- hardening
+# (names, the one writer, resource bounds, q0 limits, --strict; the attacks themselves are
+# in tests/test_hostile.py, the guarantees in docs/guarantees.md)
+
+from pinavoid import bounds  # noqa: E402
+from pinavoid._io import OutputSet, check_target, path_under, safe_name, write_text  # noqa: E402
+from pinavoid.errors import NumericalError, ResourceLimitError  # noqa: E402
+
+LIMITED_URDF = _urdf(
+    '<link name="base"/>'
+    '<link name="l1"><collision><geometry><cylinder radius="0.01" length="0.2"/></geometry>'
+    '<origin xyz="0.1 0 0" rpy="0 1.5708 0"/></collision></link>'
+    '<link name="l2"><collision><geometry><cylinder radius="0.01" length="0.2"/></geometry>'
+    '<origin xyz="0.1 0 0" rpy="0 1.5708 0"/></collision></link><link name="ee"/>'
+    '<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>'
+    '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="2"/></joint>'
+    '<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0"/>'
+    '<axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="1" velocity="2"/></joint>'
+    '<joint name="je" type="fixed"><parent link="l2"/><child link="ee"/>'
+    '<origin xyz="0.2 0 0"/></joint>'
+)
+
+
+@pytest.mark.parametrize("name", ["a", "paper_singularity", "v1.2", "x+y", "A-b_c.9"])
+def test_safe_name_accepts(name):
+    assert safe_name(name) == name
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["", ".", "..", "../x", "a/b", "/abs", ".hidden", "-rf", "a b", "a\x00b", "é", "a" * 121],
+)
+def test_safe_name_refuses(name):
+    with pytest.raises(InvalidInput, match="cannot be used in a file name"):
+        safe_name(name)
+
+
+def test_path_under_refuses_a_symlink_out(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    os.symlink(tmp_path / "elsewhere", tmp_path / "out" / "link")
+    assert path_under(tmp_path / "out", "ok.npz") == tmp_path / "out" / "ok.npz"
+    with pytest.raises(OutputError, match="outside the output folder"):
+        path_under(tmp_path / "out", "link")
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027, 0o002, 0o077])
+def test_writer_honours_the_umask(tmp_path, umask):
+    """Regression: every output was 0600 whatever the umask (mkstemp without a chmod)."""
+    old = os.umask(umask)
+    try:
+        write_text(tmp_path / "f.txt", "x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink", "folder", "dangling symlink"])
+def test_writer_refuses_to_replace_special_files(tmp_path, kind):
+    target = tmp_path / "t.json"
+    (tmp_path / "real").write_text("keep")
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "symlink":
+        os.symlink(tmp_path / "real", target)
+    elif kind == "dangling symlink":
+        os.symlink(tmp_path / "nowhere", target)
+    else:
+        target.mkdir()
+    before = os.lstat(target)
+    with pytest.raises(OutputError, match="refusing to replace it"):
+        write_text(target, "new")
+    after = os.lstat(target)
+    assert (after.st_ino, after.st_mode) == (before.st_ino, before.st_mode)
+    assert (tmp_path / "real").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["real", "t.json"]  # no temp file
+
+
+def test_writer_with_root_refuses_a_folder_that_leaves_it(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "elsewhere").mkdir()
+    os.symlink(tmp_path / "elsewhere", tmp_path / "out" / "sub")
+    with pytest.raises(OutputError, match="outside"):
+        write_text(tmp_path / "out" / "sub" / "f.txt", "x", root=tmp_path / "out")
+    assert not any((tmp_path / "elsewhere").iterdir())
+    write_text(tmp_path / "out" / "f.txt", "x", root=tmp_path / "out")  # inside: fine
+
+
+def test_check_target_needs_a_writable_folder(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="not a folder"):
+        check_target(tmp_path / "file" / "sub" / "x.json")
+    assert check_target(tmp_path / "new" / "deeper" / "x.json")  # missing folders are made
+
+
+def test_output_set_refuses_duplicates_case_insensitively(tmp_path):
+    outs = OutputSet(tmp_path / "out")
+    outs.reserve(["a.npz", "b.npz"])
+    with pytest.raises(InvalidInput, match="written twice"):
+        outs.reserve(["A.npz"])
+    assert not (tmp_path / "out").exists()  # reserving creates nothing
+
+
+def test_limits_parse_and_override():
+    assert bounds.parse_assignment("max_steps=1e7") == ("max_steps", 10_000_000)
+    assert bounds.parse_assignment("max-record-bytes=2GiB") == ("max_record_bytes", 2 << 30)
+    for bad in ("max_steps", "nope=1", "max_steps=-1", "max_steps=inf", "max_steps=x"):
+        with pytest.raises(InvalidInput):
+            bounds.parse_assignment(bad)
+    default = bounds.current().max_steps
+    with bounds.override(max_steps=5):
+        assert bounds.current().max_steps == 5
+    assert bounds.current().max_steps == default
+    with pytest.raises(InvalidInput, match="unknown limit"):
+        with bounds.override(max_everything=1):
+            pass
+
+
+def test_task_steps_are_bounded_before_allocation(r3):
+    """Regression: duration=1e9 died with a 7.28 TiB _ArrayMemoryError; 1e308/1e-10 overflowed."""
+    from pinavoid.simulate import simulate
+
+    for duration, dt in ((1e9, 1e-3), (1e308, 1e-10), (2e4, 1e-3)):
+        task = Task("planar", duration=duration, dt=dt)
+        with pytest.raises(ResourceLimitError, match="max_steps") as info:
+            _ = task.steps
+        assert info.value.estimate == pytest.approx(duration / dt)
+        with pytest.raises(ResourceLimitError):
+            simulate(r3, task, r3.q0)
+    with bounds.override(max_steps=10**8):
+        assert Task("planar", duration=2e4, dt=1e-3).steps == 20_000_000  # lifted: no error
+
+
+def test_recorded_memory_is_bounded(r3):
+    from pinavoid.simulate import simulate
+
+    obstacles = [Sphere((5.0 + i, 5.0), 0.01) for i in range(50)]
+    task = Task("planar", duration=100.0, dt=1e-4)  # 1e6 steps x 50 obstacles: ~1.3 GB
+    expected = bounds.record_bytes(1_000_000, r3.nq, r3.nv, 50)
+    with bounds.override(max_record_bytes=1 << 30):
+        with pytest.raises(ResourceLimitError, match="max_record_bytes") as info:
+            simulate(r3, task, r3.q0, obstacles)
+    assert info.value.estimate == expected
+    assert expected == (1_000_000 + 1) * 8 * (20 + 3 + 6 + 150)
+
+
+def test_simulate_refuses_q0_outside_the_limits(tmp_path):
+    """Regression: the first step teleported the arm into its limits with a recorded dq of 0."""
+    from pinavoid.simulate import simulate
+
+    p = tmp_path / "lim.urdf"
+    p.write_text(LIMITED_URDF)
+    robot = pinavoid.load_robot(p)
+    with pytest.raises(ConfigurationError, match=r"j1 = 1\.5 not in \[-1, 1\]"):
+        simulate(robot, Task("planar", duration=0.01, dt=0.01), [1.5, 0.0])
+    traj = simulate(
+        robot, Task("planar", duration=0.01, dt=0.01, enforce_position_limits=False), [1.5, 0.0]
+    )
+    assert traj.q[0, 0] == 1.5  # no limits enforced: the start is kept
+
+
+def _lim_scenario(tmp_path: Path, q0: str) -> Path:
+    p = tmp_path / "lim.urdf"
+    p.write_text(LIMITED_URDF)
+    text = (
+        BASE_SCENARIO.replace('source = "planar_3r"', f'source = "{p}"')
+        .replace("q0_deg = [60.0, -60.0, -120.0]", f"q0 = {q0}")
+        .replace("duration = 0.05", "duration = 0.02")
+    )
+    return _scenario(tmp_path, text)
+
+
+def test_cli_project_q0_warns_once_and_starts_projected(tmp_path):
+    sc = _lim_scenario(tmp_path, "[1.7, 0.5]")
+    out = tmp_path / "out"
+    proc = cli("run", str(sc), "--out", str(out), "--no-figures", "--project-q0", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    warnings = [ln for ln in proc.stderr.splitlines() if ln.startswith("pinavoid: warning:")]
+    assert len(warnings) == 1 and "j1 = 1.7 not in [-1, 1]" in warnings[0], proc.stderr
+    traj = Trajectory.load(out / "bad_default.npz")
+    assert traj.q[0].tolist() == np.clip([1.7, 0.5], [-1.0, -2.0], [1.0, 2.0]).tolist()
+    proc = cli("run", str(sc), "--out", str(tmp_path / "o2"), "--no-figures", cwd=tmp_path)
+    assert_cli_error(proc, "q0", "outside the joint limits", "--project-q0")
+    assert not (tmp_path / "o2").exists()
+
+
+def test_cli_check_validates_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    sc = shipped_scenarios()["paper_singularity"]
+    proc = cli("run", str(sc), "--out", str(out), "--check", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    listed = [ln.strip() for ln in proc.stdout.splitlines()[1:]]
+    assert (
+        str(out / "summary.json") in listed and str(out / "paper_singularity_after.npz") in listed
+    )
+    assert not out.exists()
+
+
+def test_cli_limit_lifts_a_refusal(tmp_path):
+    text = BASE_SCENARIO.replace("center = [0.085, 0.05]", "center = [5e6, 0.05]")
+    sc = _scenario(tmp_path, text)
+    out = tmp_path / "out"
+    assert_cli_error(
+        cli("run", str(sc), "--out", str(out), "--check", cwd=tmp_path), "max_magnitude"
+    )
+    proc = cli(
+        "--limit", "max_magnitude=1e7", "run", str(sc), "--out", str(out), "--check", cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_cli_nonfinite_steps_warn_without_strict_and_fail_with_it(tmp_path):
+    """Regression: an escape speed of 1e308 froze the arm without a word."""
+    text = BASE_SCENARIO.replace(
+        'method = "dls+avoid"', 'method = "dls+avoid"\nescape_speed = 1e308'
+    )
+    text = text.replace("[solver]", "[solver]\nd1 = 0.2\nd2 = 0.1")
+    sc = _scenario(tmp_path, text)
+    out = tmp_path / "out"
+    base = ["--limit", "max_magnitude=1e308", "run", str(sc), "--out", str(out), "--no-figures"]
+    proc = cli(*base, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "RuntimeWarning" not in proc.stderr, proc.stderr  # numpy's warnings do not leak
+    warnings = [ln for ln in proc.stderr.splitlines() if ln.startswith("pinavoid: warning:")]
+    assert len(warnings) == 1 and "non-finite" in warnings[0], proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    bad = summary["runs"]["bad"]["default"]["nonfinite_steps"]
+    assert bad > 0 and f"{bad} of" in warnings[0]
+    out2 = tmp_path / "out2"
+    proc = cli(*base[:-3], "--out", str(out2), "--no-figures", "--strict", cwd=tmp_path)
+    assert_cli_error(proc, "non-finite", "--strict")
+    assert not out2.exists()
+
+
+def test_numerical_and_resource_errors_are_pinavoid_errors():
+    assert issubclass(NumericalError, PinavoidError)
+    assert issubclass(ResourceLimitError, PinavoidError)

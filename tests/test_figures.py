@@ -13,7 +13,9 @@ from pinavoid import InvalidInput, load_robot
 from pinavoid.obstacles import Box, Sphere, obstacle_to_dict
 from pinavoid.trajectory import SERIES, Trajectory
 from pinavoid.viz.figures import (
+    locus_plane,
     plot_clearance,
+    plot_joint_accelerations,
     plot_joint_velocities,
     plot_locus,
     plot_sigma_min,
@@ -236,10 +238,9 @@ def test_locus_moving_obstacle_drawn_at_each_pose_with_path(moving_pair):
 
 def test_locus_spatial_run_is_projected_with_a_note(panda_pair, panda):
     run = panda_pair[0]
-    fig = plot_locus(run, n_poses=4, robot=panda)
+    fig = plot_locus(run, n_poses=4, robot=panda, plane="xy")
     (ax,) = fig.axes
-    assert "xy projection" in ax.get_title()
-    assert any("projected" in txt.get_text() for txt in ax.texts)
+    assert "xy projection" in ax.get_title() and "z dropped" in ax.get_title()
     assert len(_lines(ax, "arm_pose")) == 4
     np.testing.assert_allclose(_lines(ax, "ee_actual")[0].get_xydata(), run.ee[:, :2] * 1000)
     shapes = [p for p in ax.patches if p.get_gid() == "obstacle"]
@@ -248,6 +249,60 @@ def test_locus_spatial_run_is_projected_with_a_note(panda_pair, panda):
     assert np.ptp(box_xy[:, 0]) == pytest.approx(100.0) and np.ptp(box_xy[:, 1]) == pytest.approx(
         80.0
     )
+
+
+def _motion_spread(robot, run):
+    """Per-axis variance over time of the end effector and every joint origin, by Pinocchio."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    spread = np.var(run.ee, axis=0)
+    pts = []
+    for q in run.q[:: max(1, len(run) // 12)]:
+        pin.forwardKinematics(robot.model, data, q)
+        pts.append([data.oMi[j].translation.copy() for j in range(1, robot.model.njoints)])
+    return spread + np.var(np.array(pts), axis=0).sum(axis=0)
+
+
+@pytest.mark.parametrize(
+    ("moving", "plane", "cols"),
+    [((1, 3), "xz", [0, 2]), ((0,), "xy", [0, 1])],  # pitch joints: xz; base yaw: xy
+)
+def test_spatial_locus_is_drawn_in_the_plane_of_its_motion(panda, moving, plane, cols):
+    q0 = panda.q0.copy()
+    q0[0] = 0.0
+    q1 = q0.copy()
+    for j in moving:
+        q1[j] += 0.6
+    run = synthetic_run(
+        panda,
+        q0,
+        q1,
+        [Sphere((0.4, 0.0, 0.5), 0.05)],
+        kind="position",
+        duration=2.0,
+        n=41,
+        rows=slice(0, 3),
+        scenario="panda_plane",
+        variant="after",
+    )
+    spread = _motion_spread(panda, run)
+    assert "xyz"[int(np.argmin(spread))] not in plane  # the axis of least motion is dropped
+    assert locus_plane([run], [panda]) == plane
+    (ax,) = plot_locus(run, robot=panda).axes
+    assert f"{plane} projection" in ax.get_title()
+    assert ax.get_xlabel() == f"{plane[0]} [mm]" and ax.get_ylabel() == f"{plane[1]} [mm]"
+    np.testing.assert_allclose(_lines(ax, "ee_actual")[0].get_xydata(), run.ee[:, cols] * 1000)
+    (mark,) = _lines(ax, "closest_point")
+    i = int(np.nanargmin(run.clearance))
+    np.testing.assert_allclose(mark.get_xydata()[0], run.point_s[i, cols] * 1000)
+    (circle,) = [p for p in ax.patches if p.get_gid() == "obstacle"]
+    assert circle.center == pytest.approx(tuple(np.array([0.4, 0.0, 0.5])[cols] * 1000))
+
+
+def test_locus_rejects_unknown_plane(static_pair):
+    with pytest.raises(InvalidInput):
+        plot_locus(static_pair[0], plane="zx")
 
 
 def test_locus_without_robot_spec_still_draws_paths(static_pair):
@@ -271,15 +326,18 @@ def test_locus_more_poses_than_samples_draws_every_sample(static_pair):
     assert len(_lines(ax, "arm_pose")) == len(run)
 
 
-def test_sigma_overlay_with_threshold_in_mm(static_pair):
+def test_sigma_overlay_with_threshold_in_m_per_rad(static_pair):
+    """σ in m/rad, the unit of summary.json and the run table."""
     before, after = static_pair
     (ax,) = plot_sigma_min([before, after]).axes
     curves = _lines(ax, "sigma_min")
     assert len(curves) == 2
-    np.testing.assert_allclose(curves[1].get_ydata(), after.sigma_min * 1000)
+    np.testing.assert_allclose(curves[1].get_ydata(), after.sigma_min)
+    assert "[m/rad]" in ax.get_ylabel()
     (s0,) = _lines(ax, "sigma0")
     assert s0.get_linestyle() == "--"
-    assert s0.get_ydata()[0] == pytest.approx(OPTIONS["sigma0"] * 1000)
+    assert s0.get_ydata()[0] == pytest.approx(OPTIONS["sigma0"])
+    assert "m/rad" in s0.get_label() and "mm/rad" not in s0.get_label()
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "before" in labels and "after" in labels
 
@@ -344,3 +402,73 @@ def test_given_axes_are_drawn_on(static_pair):
     ax = fig.subplots()
     assert plot_clearance(static_pair[0], ax=ax) is fig
     assert _lines(ax, "clearance")
+
+
+def _variant(run, name):
+    return Trajectory(run.series, dict(run.meta, variant=name))
+
+
+def test_every_variant_has_its_own_colour(static_pair):
+    before, after = static_pair
+    names = ["before", "after", "after_safety", "smooth_safety", "custom", "other"]
+    runs = [_variant(before if i % 2 == 0 else after, n) for i, n in enumerate(names)]
+    for plot, gid in ((plot_sigma_min, "sigma_min"), (plot_clearance, "clearance")):
+        (ax,) = plot(runs).axes
+        colours = [line.get_color() for line in _lines(ax, gid)]
+        assert len(set(colours)) == len(names), colours
+    # the same variant keeps its colour from figure to figure (before vs after_safety pair)
+    (ax1,) = plot_sigma_min([runs[0], runs[2]]).axes
+    (ax2,) = plot_sigma_min(runs).axes
+    assert [c.get_color() for c in _lines(ax1, "sigma_min")] == [
+        _lines(ax2, "sigma_min")[0].get_color(),
+        _lines(ax2, "sigma_min")[2].get_color(),
+    ]
+
+
+def test_no_clearance_figure_without_obstacles(planar_robot, tmp_path):
+    runs = [
+        synthetic_run(
+            planar_robot,
+            Q_PAPER,
+            Q_PAPER + np.deg2rad(d),
+            [],
+            kind="planar",
+            scenario="singularity",
+            variant=v,
+        )
+        for v, d in (("before", [10, 5, 5]), ("after", [5, 5, 5]))
+    ]
+    paths = scenario_figures(*runs, tmp_path, "sing")
+    assert [p.name for p in paths] == [
+        "sing_locus.png",
+        "sing_sigma.png",
+        "sing_joint_velocity.png",
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in paths)
+
+
+def test_acceleration_panel_is_the_per_step_jump_of_the_velocity(panda_pair):
+    run = panda_pair[1]
+    (ax,) = plot_joint_accelerations(run).axes
+    lines = _lines(ax, "joint_acceleration")
+    assert len(lines) == 7
+    t, dq = run.t, run.dq
+    for j, line in enumerate(lines):
+        want = np.concatenate([[0.0], np.diff(dq[:, j]) / np.diff(t)])
+        np.testing.assert_allclose(line.get_ydata(), want, rtol=1e-12, atol=1e-12)
+    peak = np.max(np.abs(np.diff(dq, axis=0) / np.diff(t)[:, None]))
+    assert f"{peak:.3g} rad/s²" in ax.get_title()
+    # a recorded ddq series is drawn as recorded; limits from the options are drawn dotted
+    ddq = np.tile(np.linspace(-1.0, 1.0, len(run))[:, None], (1, 7))
+    meta = dict(run.meta, options=dict(run.meta["options"], max_joint_acceleration=[15.0] * 7))
+    (ax,) = plot_joint_accelerations(Trajectory(dict(run.series, ddq=ddq), meta)).axes
+    np.testing.assert_allclose(_lines(ax, "joint_acceleration")[3].get_ydata(), ddq[:, 3])
+    limits = _lines(ax, "acceleration_limit")
+    assert len(limits) == 14 and {abs(line.get_ydata()[0]) for line in limits} == {15.0}
+
+
+def test_joint_velocity_figure_has_the_acceleration_panels(static_pair, tmp_path):
+    paths = scenario_figures(*static_pair, tmp_path, "acc")
+    (jv,) = [p for p in paths if p.name == "acc_joint_velocity.png"]
+    w, h, _ = _png_size(jv)
+    assert h > 700  # two rows: velocities above accelerations

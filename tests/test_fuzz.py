@@ -225,3 +225,190 @@ def test_fuzz_parse_scenario_anything(doc):
         parse_scenario(doc)
     except PinavoidError:
         pass
+
+
+# ----------------------------------------------------- through the CLI's error handling
+#
+# The run-file loader (``pinavoid play RUN --html OUT/p.html``) and the scenario parser
+# (``pinavoid run FILE --out OUT --check``) get mutated inputs, in process; each call must
+# end with status 0 or 2, status 2 with exactly one ``pinavoid: error:`` line and no
+# traceback, and must write nothing outside OUT (and nothing at all on an error or with
+# --check) — the hostile corpus's assertions (tests/test_hostile.py).
+
+
+def _snapshot(root: Path) -> dict:
+    snap = {}
+    for p in sorted(root.rglob("*")):
+        st = p.lstat()
+        snap[str(p.relative_to(root))] = (st.st_mode, st.st_ino, st.st_size, st.st_mtime_ns)
+    return snap
+
+
+def _cli_checked(argv: list[str], root: Path, out: Path, may_write: set[str]) -> int:
+    import contextlib
+    import io
+
+    from pinavoid import bounds
+    from pinavoid.cli import main
+
+    before = _snapshot(root)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        with bounds.override(max_record_bytes=64 << 20):
+            rc = main(argv)
+    text = err.getvalue()
+    assert rc in (0, 2), (rc, text)
+    assert "Traceback" not in text, text
+    errors = [ln for ln in text.splitlines() if ln.startswith("pinavoid: error:")]
+    after = _snapshot(root)
+    changed = {k for k in set(before) | set(after) if before.get(k) != after.get(k)}
+    if rc == 2:
+        assert len(errors) == 1, text
+        assert not changed, changed
+    else:
+        assert not errors, text
+        written = {k for k in changed if not k.startswith(".")}
+        assert written <= may_write, written
+    return rc
+
+
+_RUN_SEED: dict[str, bytes] = {}
+
+
+def _run_seed() -> bytes:
+    """A valid small run file (planar 3R, a sphere, 4 samples), made once."""
+    if not _RUN_SEED:
+        from pinavoid.simulate import Task, simulate
+
+        robot = pinavoid.load_robot("planar_3r")
+        traj = simulate(
+            robot,
+            Task("planar", velocity=[0.0, -0.03], duration=0.03, dt=0.01),
+            np.deg2rad([60.0, -60.0, -120.0]),
+            [pinavoid.Sphere((0.085, 0.05), 0.04)],
+        )
+        with tempfile.TemporaryDirectory() as d:
+            traj.save(Path(d) / "r.npz")
+            _RUN_SEED["bytes"] = (Path(d) / "r.npz").read_bytes()
+    return _RUN_SEED["bytes"]
+
+
+def _members(data: bytes) -> dict[str, bytes]:
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        return {i.filename: z.read(i) for i in z.infolist()}
+
+
+def _zip(members: dict[str, bytes]) -> bytes:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, blob in members.items():
+            z.writestr(name, blob)
+    return buf.getvalue()
+
+
+npy_headers = st.fixed_dictionaries(
+    {
+        "descr": st.sampled_from(["<f8", "<i4", "|b1", "<U5", "|O", "<c16", "|V8", "<f2"]),
+        "fortran_order": st.booleans(),
+        "shape": st.tuples(*[st.integers(-3, 10**13)] * 2).map(lambda t: t[: 1 + t[0] % 2]),
+    }
+)
+
+
+@st.composite
+def run_files(draw) -> bytes:
+    """A valid run file with structural or byte-level damage."""
+    data = _run_seed()
+    kinds = ["bytes", "member", "header", "drop"] + ["meta"] * 3 + ["series"] * 2
+    kind = draw(st.sampled_from(kinds))
+    if kind == "bytes":
+        raw = bytearray(data)
+        for _ in range(draw(st.integers(1, 8))):
+            i = draw(st.integers(0, len(raw) - 1))
+            raw[i] = draw(st.integers(0, 255))
+        if draw(st.booleans()):
+            raw = raw[: draw(st.integers(0, len(raw)))]
+        return bytes(raw)
+    members = _members(data)
+    name = draw(st.sampled_from(sorted(members)))
+    if kind == "drop":
+        del members[name]
+    elif kind == "member":
+        members[name] = draw(st.binary(max_size=200))
+    elif kind == "header":
+        import io
+
+        buf = io.BytesIO()
+        np.lib.format.write_array_header_1_0(buf, draw(npy_headers))
+        members[name] = buf.getvalue() + draw(st.binary(max_size=64))
+    elif kind == "series":
+        import io
+
+        arr = draw(
+            st.sampled_from(
+                [np.zeros(0), np.zeros((4, 0)), np.full(4, np.nan), np.arange(4.0)[::-1],
+                 np.zeros((4, 3, 3)), np.array(["x"] * 4), np.full(4, 7, dtype=np.int8),
+                 np.zeros((5, 3)), np.array(1.0)]
+            )
+        )  # fmt: skip
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, arr, allow_pickle=False)
+        key_members = ["t.npy", "q.npy", "mode.npy", "obstacle_pos.npy", "ee.npy"]
+        others = sorted(m for m in members if m != "meta.npy")
+        members[draw(st.sampled_from(key_members + others))] = buf.getvalue()
+    else:  # meta: a random value at a random key of the JSON document
+        import io
+        import json
+
+        meta = json.loads(str(np.lib.format.read_array(io.BytesIO(members["meta.npy"]))))
+        keys = ["robot", "robot.source", "robot.ee_frame", "robot.locked_joints", "obstacles"]
+        keys += ["obstacles.0", "obstacles.0.motion", "obstacles.0.motion.kind", "options"]
+        keys += ["options.d1", "task", "format", *sorted(meta)]
+        key = draw(st.sampled_from(keys))
+        value = draw(values.filter(lambda v: not isinstance(v, float) or math.isfinite(v)))
+        target, last = meta, key
+        if "." in key:
+            parts = key.split(".")
+            try:
+                for p in parts[:-1]:
+                    target = target[int(p)] if isinstance(target, list) else target[p]
+            except (KeyError, IndexError, TypeError):
+                target = meta
+            last = parts[-1]
+        if isinstance(target, dict):
+            target[last] = value
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, np.array(json.dumps(meta, default=str)))
+        members["meta.npy"] = buf.getvalue()
+    return _zip(members)
+
+
+@settings(FUZZ, max_examples=200)
+@given(data=run_files())
+def test_fuzz_run_file_through_the_cli(data):
+    with tempfile.TemporaryDirectory() as d:
+        root = Path(d)
+        (root / "run.npz").write_bytes(data)
+        out = root / "out"
+        argv = ["play", str(root / "run.npz"), "--html", str(out / "p.html")]
+        _cli_checked(argv, root, out, {"out", "out/p.html"})
+
+
+PLANAR_SEEDS = [p.read_text() for n, p in shipped_scenarios().items() if n.startswith("paper_")]
+
+
+@settings(FUZZ, max_examples=100)
+@given(text=mutated(PLANAR_SEEDS, TOML_TOKENS))
+def test_fuzz_scenario_through_the_cli(text):
+    """Mutated planar scenarios (the 3R loads in milliseconds, so --check stays cheap)."""
+    with tempfile.TemporaryDirectory() as d:
+        root = Path(d)
+        (root / "s.toml").write_bytes(text.encode("utf-8", "surrogatepass"))
+        out = root / "out"
+        _cli_checked(["run", str(root / "s.toml"), "--out", str(out), "--check"], root, out, set())

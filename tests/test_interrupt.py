@@ -1,16 +1,17 @@
-"""Interrupted runs lose nothing, and runs are bit-for-bit repeatable.
+"""Interrupted or failing runs write all of their files or none; runs are bit-for-bit repeatable.
 
 ``pinavoid reproduce`` is started in a subprocess and stopped with SIGINT or SIGTERM once
-its first run file exists: it must exit with status 130, say which complete files it
-wrote, and leave only complete, loadable files (no temporary ones).
+its first run file is staged: it must exit with status 130, say that no file was written,
+and leave nothing (not even the output folder it created); an existing output folder keeps
+exactly what it held. A full disk (ENOSPC injected in the writer, while writing and while
+moving the files into place) leaves nothing either, or the old files.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import re
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -47,50 +48,38 @@ def _wait_for(cond, proc: subprocess.Popen, timeout: float = 60.0) -> None:
         time.sleep(0.01)
 
 
-def _complete_npz(out: Path) -> list[Path]:
-    return [p for p in out.glob("*.npz") if not p.name.startswith(".")]
-
-
-def _listed_files(stderr: str) -> list[Path]:
-    m = re.search(r"interrupted; (\d+) complete file\(s\) were written:\n", stderr)
-    assert m, stderr
-    lines = stderr[m.end() :].splitlines()[: int(m.group(1))]
-    return [Path(ln.strip()) for ln in lines]
-
-
-def _check_left_files(out: Path) -> list[Path]:
-    files = sorted(p for p in out.iterdir())
-    temporary = [p for p in files if p.name.startswith(".") or p.name.endswith(".tmp")]
-    assert not temporary, temporary
-    for p in files:
-        if p.suffix == ".npz":
-            traj = Trajectory.load(p)  # complete: every series, consistent lengths
-            assert len(traj) > 0 and set(SERIES) <= set(traj.series)
-        elif p.suffix == ".json":
-            json.loads(p.read_text())
-        else:
-            pytest.fail(f"unexpected file {p}")
-    return files
+def _staged_npz(out: Path) -> list[Path]:
+    return list(out.glob(".pinavoid-staging-*/*.npz"))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_interrupt_mid_run_leaves_only_complete_files(tmp_path, sig):
+def test_interrupt_mid_run_writes_nothing(tmp_path, sig):
+    """All or none: a run stopped after its first run file leaves no file and no --out."""
     out = tmp_path / "out"
     err = tmp_path / "stderr.txt"
     proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
-    _wait_for(lambda: out.is_dir() and len(_complete_npz(out)) >= 1, proc)
+    _wait_for(lambda: out.is_dir() and len(_staged_npz(out)) >= 1, proc)
     proc.send_signal(sig)
     assert proc.wait(timeout=60) == 130
     stderr = err.read_text()
     assert "Traceback" not in stderr, stderr
-    listed = _listed_files(stderr)
-    assert listed, stderr
-    files = _check_left_files(out)
-    assert "summary.json" not in {p.name for p in files}, "the run was not interrupted"
-    assert {p.resolve() for p in listed} <= {p.resolve() for p in files}
-    # a file whose rename had just finished when the signal arrived may be missing from
-    # the list; it is complete all the same (checked above)
-    assert len(files) - len(listed) <= 1, (files, listed)
+    assert "interrupted; no file was written" in stderr, stderr
+    assert not out.exists(), list(out.rglob("*"))  # the folder it created is gone too
+
+
+def test_interrupt_keeps_what_out_held(tmp_path):
+    """An existing --out keeps exactly its old files (same bytes), nothing staged is left."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"old": true}')
+    (out / "paper_singularity_after.npz").write_bytes(b"an old run")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    err = tmp_path / "stderr.txt"
+    proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
+    _wait_for(lambda: len(_staged_npz(out)) >= 2, proc)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_interrupt_before_any_file(tmp_path):
@@ -103,10 +92,66 @@ def test_interrupt_before_any_file(tmp_path):
     assert proc.wait(timeout=60) == 130
     stderr = err.read_text()
     assert "Traceback" not in stderr, stderr
-    if "no file was written" not in stderr:  # the first run finished in between
-        _listed_files(stderr)
-    if out.exists():
-        _check_left_files(out)
+    assert "no file was written" in stderr, stderr
+    assert not out.exists()
+
+
+def test_full_disk_during_the_second_run_writes_nothing(tmp_path, monkeypatch):
+    """ENOSPC (injected in the writer) on the second run file: an OutputError, nothing left."""
+    import errno
+
+    import pinavoid._io as io_mod
+    from pinavoid.errors import OutputError
+    from pinavoid.runner import run_scenarios
+
+    calls = []
+    real = os.fsync
+
+    def fsync(fd):
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            return real(fd)  # a folder's fsync
+        calls.append(fd)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd)
+
+    monkeypatch.setattr(io_mod.os, "fsync", fsync)
+    out = tmp_path / "out"
+    scenario = shipped_scenarios()["paper_singularity"]
+    with pytest.raises(OutputError, match="No space left"):
+        run_scenarios([scenario], out, figures=False)
+    assert len(calls) >= 2
+    assert not out.exists()
+
+
+def test_full_disk_at_commit_restores_the_old_files(tmp_path, monkeypatch):
+    """A rename failing while the files are moved into place puts the old files back."""
+    import errno
+
+    import pinavoid._io as io_mod
+    from pinavoid.errors import OutputError
+    from pinavoid.runner import run_scenarios
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"old": true}')
+    (out / "paper_singularity_before.npz").write_bytes(b"old before")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = os.replace
+    moved = []
+
+    def replace(src, dst):
+        if Path(dst).parent == out:
+            moved.append(dst)
+            if len(moved) == 2:
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(io_mod.os, "replace", replace)
+    with pytest.raises(OutputError, match="No space left"):
+        run_scenarios([shipped_scenarios()["paper_singularity"]], out, figures=False)
+    assert len(moved) >= 2  # the second rename failed (then the first was undone)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_same_scenario_is_bit_identical_run_to_run(tmp_path):

@@ -115,3 +115,102 @@ def test_hook_keeps_the_joint_off_its_limit_and_the_task_on_track():
         result[use] = (qmin, err)
     assert result[False][0] == pytest.approx(0.0, abs=1e-12) and result[False][1] > 0.005
     assert result[True][0] > 0.0 and result[True][1] < 0.001  # 9.8 mm -> 0.37 mm
+
+
+# ---------------------------------------------------------------- tangent space (nq != nv)
+
+MIXED_URDF = """<?xml version="1.0"?>
+<robot name="mixed">
+<link name="base"/>
+<link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/>
+<joint name="c1" type="continuous"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/></joint>
+<joint name="r2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0"/>
+  <axis xyz="0 1 0"/><limit lower="-1.0" upper="1.5" effort="1" velocity="1"/></joint>
+<joint name="p3" type="prismatic"><parent link="l2"/><child link="l3"/><origin xyz="0.2 0 0"/>
+  <axis xyz="1 0 0"/><limit lower="-0.1" upper="0.2" effort="1" velocity="1"/></joint>
+<joint name="c4" type="continuous"><parent link="l3"/><child link="l4"/><axis xyz="1 0 0"/></joint>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    import pinavoid
+
+    p = tmp_path_factory.mktemp("mixed") / "mixed.urdf"
+    p.write_text(MIXED_URDF)
+    return pinavoid.load_robot(p)
+
+
+def test_dof_limits_are_per_dof_and_unbounded_on_continuous_joints(mixed):
+    from pinavoid.limits import dof_limits
+
+    lim = dof_limits(mixed.model)
+    assert (mixed.nq, mixed.nv) == (6, 4)
+    np.testing.assert_array_equal(lim.lower, [-np.inf, -1.0, -0.1, -np.inf])
+    np.testing.assert_array_equal(lim.upper, [np.inf, 1.5, 0.2, np.inf])
+    # q index of each bounded DOF: after the (cos, sin) pair of c1
+    np.testing.assert_array_equal(lim.q_index, [-1, 2, 3, -1])
+
+
+def test_clamp_step_q_matches_a_brute_force_check_of_the_integrated_step(mixed, rng):
+    import pinocchio as pin
+
+    from pinavoid.limits import clamp_step_q
+
+    dt = 0.1
+    for _ in range(200):
+        v = np.concatenate(
+            [
+                rng.uniform(-3, 3, 1),
+                rng.uniform(-1.0, 1.5, 1),
+                rng.uniform(-0.1, 0.2, 1),
+                rng.uniform(-3, 3, 1),
+            ]
+        )
+        q = mixed.q_from_dof(v)
+        dq = rng.normal(0, 10.0, 4)
+        out = clamp_step_q(mixed.model, q, dq, dt, mixed.dof_limits)
+        # continuous joints keep their velocity, whatever it is
+        assert out[0] == dq[0] and out[3] == dq[3]
+        q1 = pin.integrate(mixed.model, q, out * dt)
+        r2, p3 = q1[2], q1[3]
+        assert -1.0 - 1e-12 <= r2 <= 1.5 + 1e-12 and -0.1 - 1e-12 <= p3 <= 0.2 + 1e-12
+        # a bounded joint changes only when its unclamped step would leave the range
+        q_free = pin.integrate(mixed.model, q, dq * dt)
+        for k, (lo, hi) in ((1, (-1.0, 1.5)), (2, (-0.1, 0.2))):
+            if lo <= q_free[k + 1] <= hi:
+                assert out[k] == dq[k]
+            else:
+                assert abs(q1[k + 1] - (hi if q_free[k + 1] > hi else lo)) < 1e-12
+
+
+def test_joint_limit_push_skips_unbounded_joints(mixed):
+    lim = mixed.dof_limits
+    v = joint_limit_velocity(
+        mixed.dof_values(mixed.q_from_dof([3.1, 1.49, -0.099, -3.1])),
+        lim.lower,
+        lim.upper,
+        0.1,
+        0.5,
+    )
+    assert v[0] == 0.0 and v[3] == 0.0  # continuous joints near +-pi: nothing to push
+    assert v[1] < 0.0 and v[2] > 0.0  # bounded joints near their limits: pushed inwards
+
+
+def test_simulation_with_continuous_joints_integrates_on_the_manifold(mixed):
+    import pinocchio as pin
+
+    from pinavoid.simulate import Task, simulate
+
+    # the first joint turns by more than pi: its (cos, sin) pair stays unit, no clamp applies
+    q0 = mixed.q_from_dof([3.0, 0.2, 0.0, 0.0])
+    traj = simulate(mixed, Task("position", velocity=[0.0, 0.3, 0.0], duration=1.0, dt=0.01), q0)
+    q = traj.series["q"]
+    assert q.shape == (101, 6) and traj.series["dq"].shape == (101, 4)
+    np.testing.assert_allclose(np.hypot(q[:, 0], q[:, 1]), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.hypot(q[:, 4], q[:, 5]), 1.0, atol=1e-12)
+    # each step is the integration of the recorded velocity (pin.difference inverts it)
+    for i in range(0, 100, 17):
+        d = pin.difference(mixed.model, q[i], q[i + 1]) / 0.01
+        np.testing.assert_allclose(d, traj.series["dq"][i], atol=1e-9)

@@ -1,7 +1,8 @@
 """Property tests on random serial chains written as URDF and loaded through ``load_robot``.
 
-Each example builds a chain of 2-9 revolute/prismatic joints with random axes, joint
-offsets and collision geometry (cylinders, spheres, boxes), then checks against
+Each example builds a chain of 2-9 revolute, prismatic, continuous (a cos/sin pair in ``q``:
+nq > nv) and mimic (following an earlier joint: no degree of freedom) joints with random axes,
+joint offsets and collision geometry (cylinders, spheres, boxes), then checks against
 independent references:
 
 * the distance screen agrees with brute-force Coal on every pair;
@@ -70,21 +71,46 @@ def geometry(draw) -> str:
 
 @st.composite
 def chains(draw, min_joints: int = 2, max_joints: int = 9) -> tuple[str, int]:
-    """URDF text of a random serial chain and its number of joints."""
+    """URDF text of a random serial chain and its number of degrees of freedom (nv).
+
+    Joints are revolute, prismatic, continuous or mimic (a revolute joint following the last
+    earlier revolute / prismatic joint, ``q = k q_p + o``); at least one is independent.
+    """
     n = draw(st.integers(min_joints, max_joints))
     parts = ['<?xml version="1.0"?>', '<robot name="chain">', '<link name="base"/>']
+    primaries: list[str] = []  # earlier revolute / prismatic joints a mimic may follow
+    nv = 0
     for i in range(1, n + 1):
         geoms = "".join(draw(st.lists(geometry(), min_size=1, max_size=2)))
         parts.append(f'<link name="l{i}">{geoms}</link>')
-        kind = draw(st.sampled_from(["revolute", "revolute", "prismatic"]))
+        kind = draw(st.sampled_from(["revolute", "revolute", "prismatic", "continuous", "mimic"]))
+        if kind == "mimic" and (not primaries or nv < 2):
+            kind = "revolute"  # keep nv >= 2 (eigenpy returns a 6x1 Jacobian as a 1-D array)
+        mimic = ""
+        if kind == "mimic":
+            mimic = (
+                f'<mimic joint="{primaries[-1]}" multiplier="{draw(floats(-2.0, 2.0))!r}" '
+                f'offset="{draw(floats(-0.5, 0.5))!r}"/>'
+            )
+            kind = "revolute"
+        else:
+            nv += 1
+            if kind != "continuous":
+                primaries.append(f"j{i}")
         lo, hi = (-PI, PI) if kind == "revolute" else (-0.3, 0.3)
+        if mimic:
+            lo, hi = -10.0, 10.0  # a mimic follows its primary: its own limits are not used
         vel = draw(floats(0.5, 5.0))
+        limit = (
+            f'<limit effort="10" velocity="{vel!r}"/>'
+            if kind == "continuous"
+            else f'<limit lower="{lo!r}" upper="{hi!r}" effort="10" velocity="{vel!r}"/>'
+        )
         parts.append(
             f'<joint name="j{i}" type="{kind}"><parent link="{"base" if i == 1 else f"l{i - 1}"}"/>'
             f'<child link="l{i}"/>'
             f'<origin xyz="{_fmt(draw(vec3(-0.3, 0.3)))}" rpy="{_fmt(draw(vec3(-PI, PI)))}"/>'
-            f'<axis xyz="{_fmt(draw(unit_axes))}"/>'
-            f'<limit lower="{lo!r}" upper="{hi!r}" effort="10" velocity="{vel!r}"/></joint>'
+            f'<axis xyz="{_fmt(draw(unit_axes))}"/>{limit}{mimic}</joint>'
         )
     tip = draw(vec3(-0.2, 0.2))
     parts.append('<link name="ee"/>')
@@ -93,7 +119,7 @@ def chains(draw, min_joints: int = 2, max_joints: int = 9) -> tuple[str, int]:
         f'<origin xyz="{_fmt(tip)}"/></joint>'
     )
     parts.append("</robot>")
-    return "\n".join(parts), n
+    return "\n".join(parts), nv
 
 
 def _load(urdf: str) -> pinavoid.Robot:
@@ -104,9 +130,12 @@ def _load(urdf: str) -> pinavoid.Robot:
 
 
 def _random_q(robot, fractions) -> np.ndarray:
-    lo, hi = robot.position_limits
-    f = np.resize(np.asarray(fractions, dtype=float), robot.nq)
-    return lo + f * (hi - lo)
+    """A configuration (nq) from one fraction of each DOF's range (unbounded: [-pi, pi])."""
+    lim = robot.dof_limits
+    lo = np.where(np.isfinite(lim.lower), lim.lower, -PI)
+    hi = np.where(np.isfinite(lim.upper), lim.upper, PI)
+    f = np.resize(np.asarray(fractions, dtype=float), robot.nv)
+    return robot.q_from_dof(lo + f * (hi - lo))
 
 
 @st.composite
@@ -185,7 +214,8 @@ def test_step_is_finite_and_within_velocity_limits(chain, frac, obs, xdot, speed
 def test_inactive_and_nonsingular_step_tracks_exactly(chain, frac, xdot, far, method):
     robot = _load(chain[0])
     q = _random_q(robot, frac)
-    opts = SolverOptions(method=method, use_velocity_limits=False)
+    # "inactive": no obstacle in range and no self-collision rows (on by default for > 3 links)
+    opts = SolverOptions(method=method, use_velocity_limits=False, self_collision=False)
     J = robot.frame_jacobian(q)[:3]
     sigma_min = np.linalg.svd(J, compute_uv=False)[-1]
     assume(sigma_min >= opts.sigma0 * 1.01)
@@ -264,3 +294,20 @@ def test_pinv_respects_explicit_max_joint_speed(r3):
     )
     dq, _ = solver.step(np.deg2rad([60.0, -60.0, -120.0]), [1.0, 1.0])
     assert np.max(np.abs(dq)) <= 0.5 + 1e-12
+
+
+def test_chains_include_continuous_prismatic_and_mimic_joints():
+    """The strategy reaches every joint type, and such a chain loads with nq > nv."""
+    from hypothesis import find
+
+    urdf, nv = find(
+        chains(min_joints=4),
+        lambda c: all(t in c[0] for t in ('"continuous"', '"prismatic"', "<mimic")),
+        settings=settings(database=None, max_examples=2000),
+    )
+    robot = _load(urdf)
+    assert robot.nv == nv and robot.nq > robot.nv
+    assert any(
+        robot.model.joints[j].shortname() == "JointModelMimic"
+        for j in range(1, robot.model.njoints)
+    )

@@ -102,7 +102,10 @@ def test_outputs_are_complete(reproduction):
         "paper_moving_obstacle_after_safety",
     ):
         for kind in ("locus", "sigma", "joint_velocity", "clearance"):
-            assert f"{prefix}_{kind}.png" in pngs
+            # no clearance figure for the scenario without obstacles
+            assert (f"{prefix}_{kind}.png" in pngs) == (
+                kind != "clearance" or prefix != "paper_singularity"
+            )
     for f in on_disk["files"]:
         assert (out / f).is_file()
 

@@ -181,3 +181,261 @@ def test_frame_jacobian_matches_finite_differences(panda, rng):
             - panda.ee_position(pin.integrate(panda.model, q, -dq))
         ) / (2 * eps)
     np.testing.assert_allclose(J, fd, atol=1e-7)
+
+
+# ---------------------------------------------------------------- configuration spaces, URDF checks
+
+
+def _chain_urdf(joints, extra=""):
+    """A chain base -> l1 -> ... -> ee; ``joints`` is a list of (type, axis, limit/mimic xml)."""
+    parts = ['<?xml version="1.0"?>', '<robot name="chain">', '<link name="base"/>']
+    for i, (kind, axis, tail) in enumerate(joints, start=1):
+        parts.append(
+            f'<link name="l{i}"><collision><origin xyz="0.1 0 0" rpy="0 1.5707963 0"/>'
+            '<geometry><cylinder radius="0.02" length="0.2"/></geometry></collision></link>'
+        )
+        parent = "base" if i == 1 else f"l{i - 1}"
+        parts.append(
+            f'<joint name="j{i}" type="{kind}"><parent link="{parent}"/><child link="l{i}"/>'
+            f'<origin xyz="{0.0 if i == 1 else 0.2} 0 0"/><axis xyz="{axis}"/>{tail}</joint>'
+        )
+    parts.append('<link name="ee"/>')
+    parts.append(
+        f'<joint name="jee" type="fixed"><parent link="l{len(joints)}"/><child link="ee"/>'
+        '<origin xyz="0.2 0 0"/></joint>'
+    )
+    parts.append(extra)
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+LIM = '<limit lower="-2.5" upper="2.5" effort="1" velocity="2"/>'
+WIDE = '<limit lower="-10" upper="10" effort="1" velocity="2"/>'
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_continuous_joints_are_cos_sin_pairs_and_unbounded(tmp_path, rng):
+    cont = _chain_urdf([("continuous", "0 0 1", ""), ("revolute", "0 1 0", LIM)] * 2)
+    # the same chain with the continuous joints as (wide) revolute ones: an independent model
+    rev = _chain_urdf([("revolute", "0 0 1", WIDE), ("revolute", "0 1 0", LIM)] * 2)
+    rc = load_robot(_write(tmp_path, "cont.urdf", cont), ee_frame="ee")
+    rr = load_robot(_write(tmp_path, "rev.urdf", rev), ee_frame="ee")
+    assert (rc.nq, rc.nv) == (6, 4) and (rr.nq, rr.nv) == (4, 4)
+    lo, hi = rc.dof_limits.lower, rc.dof_limits.upper
+    assert np.isinf(lo[[0, 2]]).all() and np.isinf(hi[[0, 2]]).all()
+    np.testing.assert_allclose(lo[[1, 3]], -2.5) and np.testing.assert_allclose(hi[[1, 3]], 2.5)
+    for _ in range(20):
+        v = rng.uniform(-3.0, 3.0, 4)
+        q = rc.q_from_dof(v)
+        np.testing.assert_allclose(q[:2], [np.cos(v[0]), np.sin(v[0])], atol=1e-12)
+        np.testing.assert_allclose(q[2], v[1], atol=1e-12)
+        np.testing.assert_allclose(rc.ee_position(q), rr.ee_position(v), atol=1e-12)
+        np.testing.assert_allclose(rc.frame_jacobian(q), rr.frame_jacobian(v), atol=1e-12)
+        np.testing.assert_allclose(rc.dof_values(q), v, atol=1e-12)
+    assert "j1 (unbounded)" in rc.describe()
+
+
+def test_q_from_dof_and_check_q_reject_bad_sizes_and_unnormalised_pairs(tmp_path):
+    r = load_robot(_write(tmp_path, "c.urdf", _chain_urdf([("continuous", "0 0 1", "")] * 2)))
+    with pytest.raises(ConfigurationError, match="one per degree of freedom"):
+        r.q_from_dof([0.0, 0.0, 0.0, 0.0])  # nq values where nv are expected
+    with pytest.raises(ConfigurationError, match="unit norm"):
+        r.check_q([2.0, 0.0, 1.0, 0.0])
+    with pytest.raises(ConfigurationError):
+        r.q_from_dof([0.0, np.nan])
+
+
+def test_mimic_joint_follows_its_primary_and_adds_no_dof(tmp_path, rng):
+    mimic = '<mimic joint="j2" multiplier="2" offset="0.1"/>'
+    rm = load_robot(
+        _write(
+            tmp_path,
+            "m.urdf",
+            _chain_urdf(
+                [
+                    ("revolute", "0 0 1", LIM),
+                    ("revolute", "0 1 0", LIM),
+                    ("revolute", "0 1 0", WIDE + mimic),
+                ]
+            ),
+        ),
+        ee_frame="ee",
+    )
+    rf = load_robot(
+        _write(
+            tmp_path,
+            "f.urdf",
+            _chain_urdf(
+                [
+                    ("revolute", "0 0 1", LIM),
+                    ("revolute", "0 1 0", LIM),
+                    ("revolute", "0 1 0", WIDE),
+                ]
+            ),
+        ),
+        ee_frame="ee",
+    )
+    assert rm.nv == 2 and rf.nv == 3
+    assert "j3 (mimics j2)" in rm.describe()
+    for _ in range(10):
+        a, b = rng.uniform(-2.0, 2.0, 2)
+        q = rm.q_from_dof([a, b])
+        np.testing.assert_allclose(
+            rm.ee_position(q), rf.ee_position([a, b, 2 * b + 0.1]), atol=1e-12
+        )
+        # the mimic model's Jacobian is the chain rule of the free model's
+        Jf = rf.frame_jacobian([a, b, 2 * b + 0.1])
+        np.testing.assert_allclose(
+            rm.frame_jacobian(q), np.column_stack([Jf[:, 0], Jf[:, 1] + 2 * Jf[:, 2]]), atol=1e-12
+        )
+
+
+@pytest.mark.parametrize(
+    "third,match",
+    [
+        ('<mimic joint="jX"/>', "'j3' \\(mimics 'jX'\\).*no joint 'jX'"),
+        ('<mimic joint="j1"/>', "'j3' \\(mimics 'j1'\\).*revolute or prismatic, not continuous"),
+    ],
+)
+def test_mimic_joints_that_cannot_be_modelled_name_the_joint(tmp_path, third, match):
+    text = _chain_urdf(
+        [
+            ("continuous", "0 0 1", ""),
+            ("revolute", "0 1 0", LIM),
+            ("revolute", "0 1 0", LIM + third),
+        ]
+    )
+    with pytest.raises(URDFError, match=match):
+        load_robot(_write(tmp_path, "bad.urdf", text))
+
+
+def test_mimic_chain_is_rejected_naming_the_joint(tmp_path):
+    text = _chain_urdf(
+        [
+            ("revolute", "0 0 1", LIM),
+            ("revolute", "0 1 0", LIM + '<mimic joint="j1"/>'),
+            ("revolute", "0 1 0", LIM + '<mimic joint="j2"/>'),
+        ]
+    )
+    with pytest.raises(URDFError, match=r"'j3'.*itself a mimic"):
+        load_robot(_write(tmp_path, "chain.urdf", text))
+
+
+def test_kinematic_loop_is_an_error_naming_the_link(tmp_path):
+    loop = (
+        '<joint name="jloop" type="revolute"><parent link="l1"/><child link="l3"/>'
+        f'<axis xyz="0 0 1"/>{LIM}</joint>'
+    )
+    text = _chain_urdf([("revolute", "0 0 1", LIM)] * 3, extra=loop)
+    with pytest.raises(URDFError, match="link 'l3' has 2 parent joints \\['j3', 'jloop'\\]"):
+        load_robot(_write(tmp_path, "loop.urdf", text))
+
+
+@pytest.mark.parametrize(
+    "extra,match",
+    [
+        ('<link name="l2"/>', "duplicate link name\\(s\\) \\['l2'\\]"),
+        (
+            '<link name="x"/><joint name="j1" type="fixed"><parent link="ee"/><child link="x"/></joint>',
+            "duplicate joint name\\(s\\) \\['j1'\\]",
+        ),
+    ],
+)
+def test_duplicate_names_are_errors_naming_them(tmp_path, extra, match):
+    text = _chain_urdf([("revolute", "0 0 1", LIM)] * 2, extra=extra)
+    with pytest.raises(URDFError, match=match):
+        load_robot(_write(tmp_path, "dup.urdf", text))
+
+
+def test_ambiguous_frame_name_prefers_the_body_frame():
+    z1 = load_robot("z1")
+    fid = z1.frame_id("gripperStator")
+    assert z1.model.frames[fid].type == pin.FrameType.BODY
+    assert sum(f.name == "gripperStator" for f in z1.model.frames) == 2
+    # the gripper is locked by default, also with another end-effector frame
+    assert "jointGripper" not in list(z1.model.names)
+    assert load_robot("z1", ee_frame="link06").nv == 6
+
+
+def test_floating_base_is_fixed_at_the_reference_posture():
+    import example_robot_data as erd
+
+    full = erd.load("talos")  # free-flyer model, nq = 39, nv = 38
+    r = load_robot("talos")
+    assert r.nv == full.model.nv - 6 - 2  # the free flyer and the two grippers are locked
+    assert r.spec["locked_joints"] == ["gripper_left_joint", "gripper_right_joint"]
+    data = full.model.createData()
+    pin.framesForwardKinematics(full.model, data, full.q0)
+    ref = data.oMf[full.model.getFrameId("gripper_left_base_link")]
+    np.testing.assert_allclose(r.frame_placement(r.q0).homogeneous, ref.homogeneous, atol=1e-9)
+
+
+def test_base_placement_moves_the_whole_robot():
+    import example_robot_data as erd
+
+    M = pin.SE3(pin.rpy.rpyToMatrix(0.1, -0.2, 0.3), np.array([0.5, -0.1, 0.2]))
+    xyz_rpy = [0.5, -0.1, 0.2, 0.1, -0.2, 0.3]
+    # a floating base's placement replaces the reference posture's (talos stands at z = 1.02 m)
+    talos_base = pin.XYZQUATToSE3(erd.load("talos").q0[:7])
+    for name, B0 in (
+        ("planar_3r", pin.SE3.Identity()),
+        ("talos_arm", pin.SE3.Identity()),
+        ("talos", talos_base),
+    ):
+        plain = load_robot(name)
+        moved = load_robot(name, base_placement=xyz_rpy)
+        W = M * B0.inverse()  # what the placement does to the robot as loaded by default
+        np.testing.assert_allclose(
+            moved.frame_placement(moved.q0).homogeneous,
+            (W * plain.frame_placement(plain.q0)).homogeneous,
+            atol=1e-9,
+        )
+        seg0, seg1 = plain.capsule_segments(plain.q0), moved.capsule_segments(moved.q0)
+        np.testing.assert_allclose(seg1, seg0 @ W.rotation.T + W.translation, atol=1e-9)
+        # the spec rebuilds the same robot (what run files store)
+        again = load_robot(**moved.spec)
+        np.testing.assert_allclose(again.ee_position(again.q0), moved.ee_position(moved.q0))
+
+
+def test_floating_base_option_is_refused_naming_the_valid_values():
+    with pytest.raises(pinavoid.InvalidInput, match="\\['fixed'\\]"):
+        load_robot("panda", base="floating")
+    with pytest.raises(pinavoid.InvalidInput, match="base_placement"):
+        load_robot("panda", base_placement=[0.0, 1.0])
+
+
+def test_srdf_path_defaults_to_example_robot_data_and_can_be_given(tmp_path):
+    panda = load_robot("panda")
+    assert panda.srdf_path is not None and panda.srdf_path.suffix == ".srdf"
+    assert panda.srdf_path.is_file()
+    assert load_robot("planar_3r").srdf_path is None
+    srdf = tmp_path / "arm.srdf"
+    srdf.write_text('<robot name="x"/>')
+    r = load_robot("planar_3r", srdf=srdf)
+    assert r.srdf_path == srdf and r.spec["srdf"] == str(srdf)
+    with pytest.raises(URDFError, match="no such SRDF"):
+        load_robot("planar_3r", srdf=tmp_path / "none.srdf")
+
+
+def test_reference_posture_is_wrapped_into_the_limits():
+    import example_robot_data as erd
+
+    kinova = load_robot("kinova")  # example-robot-data gives joint 3 at -pi/2, limits [0.33, 5.95]
+    lim = kinova.dof_limits
+    v = kinova.dof_values(kinova.q0)
+    assert np.all(
+        (v[lim.bounded] >= lim.lower[lim.bounded]) & (v[lim.bounded] <= lim.upper[lim.bounded])
+    )
+    ref = erd.load("kinova")
+    data = ref.model.createData()
+    pin.framesForwardKinematics(ref.model, data, ref.q0)
+    np.testing.assert_allclose(
+        kinova.ee_position(kinova.q0),
+        data.oMf[ref.model.getFrameId(kinova.ee_frame)].translation,
+        atol=1e-9,
+    )

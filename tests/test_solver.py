@@ -4,11 +4,23 @@ import pytest
 from pinavoid import InvalidInput
 from pinavoid.distance import min_distance
 from pinavoid.obstacles import Sphere
-from pinavoid.solver import AvoidanceSolver, SolverOptions, damped_inverse_apply, damping, gains
+from pinavoid.solver import (
+    PAPER_LAW,
+    AvoidanceSolver,
+    SolverOptions,
+    damped_inverse_apply,
+    damping,
+    gains,
+)
 from references import finite_difference_point_jacobian
 
 Q_PAPER = np.deg2rad([60, -60, -120])
 OBSTACLE = Sphere((0.085, 0.05), 0.04)
+
+
+def paper(**kw) -> SolverOptions:
+    """The paper's law (these tests pin its values; the continuous default is in test_smooth)."""
+    return SolverOptions(**{**PAPER_LAW, **kw})
 
 
 def test_damping_law_values():
@@ -24,7 +36,7 @@ def test_damping_law_values():
 
 
 def test_gain_mappings_and_profiles():
-    o = SolverOptions(d1=0.03, d2=0.015, gain_a=2.0, gain_b=3.0)
+    o = paper(d1=0.03, d2=0.015, gain_a=2.0, gain_b=3.0)
     assert gains(0.04, o) == (0.0, 0.0)
     assert gains(0.02, o) == (2.0, 0.0)  # text: a on in the dangerous zone (d < d1)
     assert gains(0.01, o) == (2.0, 3.0)  # b on in the extremely dangerous zone (d < d2)
@@ -42,8 +54,8 @@ def test_gain_mappings_and_profiles():
 
 
 def test_dls_equals_pseudo_inverse_when_far_from_singular(r3):
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(method="dls"))
-    plain = AvoidanceSolver(r3, "planar", SolverOptions(method="pinv"))
+    solver = AvoidanceSolver(r3, "planar", paper(method="dls"))
+    plain = AvoidanceSolver(r3, "planar", paper(method="pinv"))
     xdot = np.array([0.01, -0.03])
     dq, diag = solver.step(Q_PAPER, xdot)
     assert diag.sigma_min >= solver.options.sigma0 and diag.damping == 0.0
@@ -54,7 +66,7 @@ def test_dls_equals_pseudo_inverse_when_far_from_singular(r3):
 
 def test_dls_formula_near_singularity(r3):
     q = np.array([0.0, 0.05, 0.05])  # nearly stretched
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(method="dls", sigma0=0.05, c0=0.05))
+    solver = AvoidanceSolver(r3, "planar", paper(method="dls", sigma0=0.05, c0=0.05))
     xdot = np.array([0.02, 0.01])
     dq, diag = solver.step(q, xdot)
     J = solver.task_jacobian(q)
@@ -70,7 +82,7 @@ def test_dls_formula_near_singularity(r3):
 @pytest.mark.parametrize("a,b", [(0.5, 0.0), (1.0, 1.0), (3.0, 5.0)])
 @pytest.mark.parametrize("formulation", ["normal", "point"])
 def test_nullspace_term_leaves_task_velocity_untouched(r3, a, b, formulation):
-    o = SolverOptions(gain_a=a, gain_b=b, formulation=formulation, use_velocity_limits=False)
+    o = paper(gain_a=a, gain_b=b, formulation=formulation, use_velocity_limits=False)
     solver = AvoidanceSolver(r3, "planar", o)
     dls = AvoidanceSolver(r3, "planar", o.replace(method="dls"))
     xdot = np.array([0.0, -0.03])
@@ -82,7 +94,7 @@ def test_nullspace_term_leaves_task_velocity_untouched(r3, a, b, formulation):
 
 
 def test_avoidance_makes_s_move_away_at_escape_speed(r3):
-    o = SolverOptions(escape_speed=0.05, use_velocity_limits=False)
+    o = paper(escape_speed=0.05, use_velocity_limits=False)
     solver = AvoidanceSolver(r3, "planar", o)
     xdot = np.array([0.0, -0.03])
     dq, diag = solver.step(Q_PAPER, xdot, [OBSTACLE])
@@ -110,7 +122,7 @@ def test_point_jacobian_matches_finite_differences(panda, rng):
 @pytest.mark.parametrize("q", [[0, 0, 0], [0, np.pi, 0], [0, np.pi, np.pi], [0.3, 0, np.pi]])
 @pytest.mark.parametrize("method", ["dls+avoid", "pinv", "dls", "pinv+avoid"])
 def test_finite_and_bounded_at_exact_kinematic_singularities(r3, q, method):
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(method=method))
+    solver = AvoidanceSolver(r3, "planar", paper(method=method))
     for xdot in ([0.05, 0.0], [0.0, 0.05], [0.03, -0.04]):
         for obs in ([], [Sphere((0.1, 0.02), 0.01)]):
             dq, diag = solver.step(np.array(q, float), np.array(xdot), obs)
@@ -121,7 +133,7 @@ def test_finite_and_bounded_at_exact_kinematic_singularities(r3, q, method):
 
 def test_algorithmic_singularity_stays_bounded(r3):
     """S at the base of link 1 (J_s ~ 0) and S on aligned links: [J_s P] loses rank."""
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(use_velocity_limits=False))
+    solver = AvoidanceSolver(r3, "planar", paper(use_velocity_limits=False))
     worst = 0.0
     for y in np.linspace(-0.02, 0.02, 41):
         # obstacle just next to joint 1: the mark point sits near the base
@@ -141,7 +153,7 @@ def test_plain_pseudo_inverse_blows_up_near_rank_change_but_damped_does_not(r3):
     normal = np.array([-(x[1] - x[0])[1], (x[1] - x[0])[0], 0.0])
     normal /= np.linalg.norm(normal)
     obs = [Sphere(base_side + normal * 0.014, 0.005)]
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(use_velocity_limits=False))
+    solver = AvoidanceSolver(r3, "planar", paper(use_velocity_limits=False))
     dq, diag = solver.step(q, np.array([0.0, 0.03]), obs)
     assert diag.mode == "avoiding" and diag.ns_sigma_min < 0.01
     M_sigma = diag.ns_sigma_min
@@ -150,8 +162,8 @@ def test_plain_pseudo_inverse_blows_up_near_rank_change_but_damped_does_not(r3):
 
 
 def test_velocity_limits_scale_uniformly(r3):
-    solver = AvoidanceSolver(r3, "planar", SolverOptions(method="dls", max_joint_speed=0.1))
-    free = AvoidanceSolver(r3, "planar", SolverOptions(method="dls"))
+    solver = AvoidanceSolver(r3, "planar", paper(method="dls", max_joint_speed=0.1))
+    free = AvoidanceSolver(r3, "planar", paper(method="dls"))
     xdot = np.array([0.3, -0.3])
     dq, diag = solver.step(Q_PAPER, xdot)
     dq_free = free.step(Q_PAPER, xdot).dq
@@ -163,7 +175,7 @@ def test_velocity_limits_scale_uniformly(r3):
 
 
 def test_safety_priority_mode(r3):
-    o = SolverOptions(safety_distance=0.005, use_velocity_limits=False)
+    o = paper(safety_distance=0.005, use_velocity_limits=False)
     solver = AvoidanceSolver(r3, "planar", o)
     dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), [OBSTACLE])
     assert diag.clearance < 0.005 and diag.mode == "safety"
@@ -173,7 +185,7 @@ def test_safety_priority_mode(r3):
 
 def test_moving_obstacle_feedforward(r3):
     moving = Sphere((0.085, 0.05), 0.04, velocity=(-0.02, 0.02))
-    o = SolverOptions(use_velocity_limits=False)
+    o = paper(use_velocity_limits=False)
     for ff in (True, False):
         solver = AvoidanceSolver(r3, "planar", o.replace(obstacle_feedforward=ff))
         dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), [moving])
@@ -189,8 +201,8 @@ def test_multi_all_uses_every_pair(panda):
     q = panda.q0
     ee = panda.ee_position(q)
     obs = [Sphere(ee + [0.0, 0.12, 0.0], 0.04), Sphere(ee + [0.0, -0.12, -0.25], 0.04)]
-    for multi, expect in (("closest", 1), ("all", None)):
-        solver = AvoidanceSolver(panda, "position", SolverOptions(multi=multi, d1=0.08, d2=0.04))
+    for multi, expect in (("closest", 1), ("all", None), ("blend", None)):
+        solver = AvoidanceSolver(panda, "position", paper(multi=multi, d1=0.08, d2=0.04))
         dq, diag = solver.step(q, np.zeros(3), obs)
         assert np.all(np.isfinite(dq))
         if expect:
@@ -211,6 +223,14 @@ def test_multi_all_uses_every_pair(panda):
         (dict(escape_speed=-0.1), "escape_speed"),
         (dict(gain_mapping="x"), "gain_mapping"),
         (dict(safety_distance=0.5), "safety_distance"),
+        (dict(multi="nearest"), "multi"),
+        (dict(priority="soft"), "priority"),
+        (dict(safety_band=0.0), "safety_band"),
+        (dict(feedforward_time_constant=-0.1), "feedforward_time_constant"),
+        (dict(max_joint_acceleration=0.0), "max_joint_acceleration"),
+        (dict(max_joint_acceleration=[1.0, -2.0]), "max_joint_acceleration"),
+        (dict(max_joint_acceleration=[1.0, np.inf]), "max_joint_acceleration"),
+        (dict(self_collision="yes"), "self_collision"),
     ],
 )
 def test_bad_options(kw, match):
@@ -250,8 +270,8 @@ def test_coincident_obstacles_and_zero_length_link_stay_finite(r3):
     import pinavoid
 
     twins = [Sphere((0.085, 0.05), 0.04), Sphere((0.085, 0.05), 0.04)]
-    for multi in ("closest", "all"):
-        solver = AvoidanceSolver(r3, "planar", SolverOptions(multi=multi))
+    for multi in ("closest", "all", "blend"):
+        solver = AvoidanceSolver(r3, "planar", paper(multi=multi))
         dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), twins)
         assert np.all(np.isfinite(dq)) and diag.mode == "avoiding"
     # a zero-length link capsule (a sphere at the joint) and an obstacle centred on it
@@ -263,7 +283,7 @@ def test_coincident_obstacles_and_zero_length_link_stay_finite(r3):
         capsules={"link2": ([0, 0, 0], [0, 0, 0], 0.01)},
     )
     j2 = robot.capsule_segments(Q_PAPER)[1, 0]
-    solver = AvoidanceSolver(robot, "planar", SolverOptions(multi="all"))
+    solver = AvoidanceSolver(robot, "planar", paper(multi="all"))
     dq, diag = solver.step(Q_PAPER, np.array([0.0, -0.03]), [Sphere(j2, 0.02)])
     assert np.all(np.isfinite(dq)) and diag.clearance < 0
 
@@ -273,12 +293,12 @@ def test_joint_limit_push_acts_in_the_null_space(panda):
     q = panda.q0.copy()
     q[2] = hi[2] - 0.02  # joint 3 close to its upper limit
     xdot = np.array([0.02, 0.0, 0.0])
-    base = AvoidanceSolver(panda, "position", SolverOptions(method="dls"))
-    push = AvoidanceSolver(panda, "position", SolverOptions(method="dls", joint_limit_margin=0.1))
+    base = AvoidanceSolver(panda, "position", paper(method="dls"))
+    push = AvoidanceSolver(panda, "position", paper(method="dls", joint_limit_margin=0.1))
     dq0 = base.step(q, xdot).dq
     dq1 = push.step(q, xdot).dq
     J = base.task_jacobian(q)
     np.testing.assert_allclose(J @ dq1, J @ dq0, atol=1e-12)  # the task is untouched
     assert dq1[2] < dq0[2]  # joint 3 is pushed away from its upper limit
     with pytest.raises(InvalidInput, match="joint_limit_margin"):
-        SolverOptions(joint_limit_margin=0.0)
+        paper(joint_limit_margin=0.0)

@@ -1,4 +1,20 @@
-"""pinavoid: obstacle- and singularity-avoiding redundancy resolution on Pinocchio and Coal."""
+"""pinavoid: obstacle- and singularity-avoiding redundancy resolution on Pinocchio and Coal.
+
+The public API is importable from the top level::
+
+    from pinavoid import load_robot, AvoidanceSolver, SolverOptions, Sphere, Task, simulate
+
+Only the exception classes are imported eagerly; everything else is resolved on first use
+(PEP 562 ``__getattr__``), so ``import pinavoid`` and ``pinavoid --help`` do not load
+Pinocchio or Coal.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
 
 from .errors import (
     ConfigurationError,
@@ -9,38 +25,126 @@ from .errors import (
     RobotNotFound,
     RunFileError,
     ScenarioError,
+    SRDFError,
     URDFError,
     ViewerError,
-)
-from .robot import (
-    KNOWN_ARMS,
-    LinkCapsule,
-    Robot,
-    fit_capsule,
-    known_robots,
-    load_robot,
-    shipped_robots,
 )
 
 __version__ = "0.1.0"
 
+#: public name -> submodule that defines it (resolved lazily)
+_LAZY: dict[str, str] = {
+    # robots
+    "KNOWN_ARMS": "robot",
+    "LinkCapsule": "robot",
+    "Robot": "robot",
+    "fit_capsule": "robot",
+    "known_robots": "robot",
+    "load_robot": "robot",
+    "shipped_robots": "robot",
+    # obstacles
+    "Box": "obstacles",
+    "Capsule": "obstacles",
+    "ConstantVelocity": "obstacles",
+    "ObstacleSet": "obstacles",
+    "Sphere": "obstacles",
+    "Static": "obstacles",
+    "Waypoints": "obstacles",
+    # distances
+    "DistanceReport": "distance",
+    "PairDistance": "distance",
+    "distances": "distance",
+    "min_distance": "distance",
+    # self-collision
+    "SelfCollisionScreen": "selfcollision",
+    "SelfPairDistance": "selfcollision",
+    "self_distances": "selfcollision",
+    # solver
+    "AvoidanceSolver": "solver",
+    "SolverOptions": "solver",
+    "StepDiagnostics": "solver",
+    "StepResult": "solver",
+    # simulation, runs, scenarios
+    "Task": "simulate",
+    "simulate": "simulate",
+    "summarize": "simulate",
+    "Trajectory": "trajectory",
+    "Scenario": "scenario",
+    "load_scenario": "scenario",
+    "run_scenarios": "runner",
+}
+
 __all__ = [
-    "KNOWN_ARMS",
     "ConfigurationError",
     "FrameNotFound",
     "InvalidInput",
-    "LinkCapsule",
     "OutputError",
     "PinavoidError",
-    "Robot",
     "RobotNotFound",
     "RunFileError",
     "ScenarioError",
+    "SRDFError",
     "URDFError",
     "ViewerError",
     "__version__",
-    "fit_capsule",
-    "known_robots",
-    "load_robot",
-    "shipped_robots",
+    *sorted(_LAZY),
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pinavoid' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # resolve once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
+class _Package(types.ModuleType):
+    """The package's module type: a submodule never hides a public function of its name.
+
+    ``pinavoid.simulate`` is the function :func:`pinavoid.simulate.simulate`; importing the
+    submodule ``pinavoid.simulate`` (``from pinavoid.simulate import Task``) makes the import
+    system set the package attribute ``simulate`` to the module, which would hide the
+    function. That one assignment is ignored here (the submodule stays in ``sys.modules``).
+    """
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if isinstance(value, types.ModuleType) and _LAZY.get(name) == name:
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .distance import DistanceReport, PairDistance, distances, min_distance
+    from .obstacles import (
+        Box,
+        Capsule,
+        ConstantVelocity,
+        ObstacleSet,
+        Sphere,
+        Static,
+        Waypoints,
+    )
+    from .robot import (
+        KNOWN_ARMS,
+        LinkCapsule,
+        Robot,
+        fit_capsule,
+        known_robots,
+        load_robot,
+        shipped_robots,
+    )
+    from .runner import run_scenarios
+    from .scenario import Scenario, load_scenario
+    from .selfcollision import SelfCollisionScreen, SelfPairDistance, self_distances
+    from .simulate import Task, simulate, summarize
+    from .solver import AvoidanceSolver, SolverOptions, StepDiagnostics, StepResult
+    from .trajectory import Trajectory

@@ -869,18 +869,27 @@ def plot(r: dict, path: str) -> None:
     ax2.legend(fontsize=8)
     fig.suptitle(f"pinavoid on the panda ({r['machine']['cpu_count']}-core machine)")
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=120)
+    import io
+
+    from ._io import write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
     plt.close(fig)
+    write_bytes(path, buf.getvalue())  # the project's one writer (atomic, never a special file)
 
 
 def main(args) -> int:
     """Entry point of ``pinavoid bench`` (args: ``quick``, ``json``, ``plot``, ``no_peers``)."""
+    from ._io import check_target, write_text
+
+    for target in (args.json, args.plot):
+        if target:
+            check_target(target)  # a bad output path fails before the benchmark, not after
     r = run(quick=bool(args.quick), peers=not bool(args.no_peers))
     print(format_report(r))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(r, f, indent=1, default=float)
+        write_text(args.json, json.dumps(r, indent=1, default=float))
     if args.plot:
         plot(r, args.plot)
     return 0

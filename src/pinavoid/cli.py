@@ -1,8 +1,8 @@
 """The ``pinavoid`` command.
 
 Errors on bad input print one line (``pinavoid: error: ...``) and exit with status 2;
-``--debug`` shows the traceback. Ctrl-C / SIGTERM stop a run cleanly: files already
-written are complete (atomic writes), and the command says which they are.
+``--debug`` shows the traceback. A run writes all of its files or none: an error, Ctrl-C,
+SIGTERM or a full disk removes what it had staged (docs/guarantees.md).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import argparse
 import signal
 import sys
 import traceback
+import warnings
 from pathlib import Path
 
 from . import __version__
@@ -24,43 +25,53 @@ def _cmd_info(args) -> int:
 
     robot = load_robot(args.robot, ee_frame=args.ee_frame, package_dirs=args.package_dirs)
     print(robot.describe())
+    from .selfcollision import describe_pairs
+
+    print(describe_pairs(robot))
     return 0
+
+
+def _run_options(args) -> dict:
+    return {
+        "figures": not args.no_figures,
+        "html": args.html,
+        "stream": sys.stdout,
+        "on_written": args._written.append,
+        "strict": args.strict,
+        "project_q0": args.project_q0,
+    }
 
 
 def _cmd_reproduce(args) -> int:
     from .runner import run_scenarios
     from .scenario import paper_scenarios
 
-    written: list[Path] = []
-    args._written = written
     print(
         f"pinavoid {__version__}: reproducing the paper's three planar scenarios into {args.out}",
         file=sys.stderr,
     )
-    run_scenarios(
-        paper_scenarios(),
-        args.out,
-        figures=not args.no_figures,
-        html=args.html,
-        stream=sys.stdout,
-        on_written=written.append,
-    )
+    run_scenarios(paper_scenarios(), args.out, **_run_options(args))
     return 0
 
 
 def _cmd_run(args) -> int:
-    from .runner import run_scenarios
+    from .runner import plan_runs, run_scenarios
 
-    written: list[Path] = []
-    args._written = written
-    run_scenarios(
-        args.scenario,
-        args.out,
-        figures=not args.no_figures,
-        html=args.html,
-        stream=sys.stdout,
-        on_written=written.append,
-    )
+    if args.check:
+        plan = plan_runs(
+            args.scenario,
+            args.out,
+            figures=not args.no_figures,
+            html=args.html,
+            project_q0=args.project_q0,
+        )
+        for w in plan.warnings:
+            print(f"pinavoid: warning: {w}", file=sys.stderr)
+        print(f"ok: {len(plan.scenarios)} scenario(s) would write {len(plan.files)} files:")
+        for name in plan.files:
+            print(f"  {Path(args.out) / name}")
+        return 0
+    run_scenarios(args.scenario, args.out, **_run_options(args))
     return 0
 
 
@@ -75,9 +86,12 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_play(args) -> int:
+    from ._io import check_target
     from .trajectory import Trajectory
     from .viz import play, save_html
 
+    if args.html:
+        check_target(args.html)  # before the work: a FIFO or device is never replaced
     traj = Trajectory.load(args.run)
     if args.html:
         path = save_html(traj, args.html, show_capsules=args.capsules)
@@ -94,15 +108,49 @@ def _cmd_play(args) -> int:
 def _cmd_bench(args) -> int:
     from .bench import main as bench_main
 
-    return bench_main(args)
+    return bench_main(args)  # checks --json / --plot targets before running
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also used to document the CLI)."""
     p = argparse.ArgumentParser(prog="pinavoid", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"pinavoid {__version__}")
-    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    p.add_argument(
+        "--debug", action="store_true", help="show tracebacks on errors (and numpy warnings)"
+    )
+    p.add_argument(
+        "--limit",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="lift a resource limit (docs/guarantees.md), e.g. --limit max_dofs=200; "
+        "names: max_steps, max_record_bytes, max_frames, max_dofs, max_links, "
+        "max_file_bytes, max_magnitude",
+    )
     sub = p.add_subparsers(dest="command", required=True)
+
+    def run_flags(s):
+        s.add_argument(
+            "--html", action="store_true", help="also write a Meshcat HTML player per run"
+        )
+        s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+        s.add_argument(
+            "--max-steps",
+            type=int,
+            default=None,
+            metavar="N",
+            help="allow runs of up to N steps (default 2000000; same as --limit max_steps=N)",
+        )
+        s.add_argument(
+            "--strict",
+            action="store_true",
+            help="fail (writing nothing) when a step met non-finite intermediate values",
+        )
+        s.add_argument(
+            "--project-q0",
+            action="store_true",
+            help="start from the projection of a q0 outside the joint limits (with a warning)",
+        )
 
     s = sub.add_parser("info", help="load a robot and print its model, frames and link capsules")
     s.add_argument(
@@ -116,15 +164,18 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="run the paper's three scenarios before/after; write figures + summary"
     )
     s.add_argument("--out", default="reproduction", help="output folder (default: ./reproduction)")
-    s.add_argument("--html", action="store_true", help="also write a Meshcat HTML player per run")
-    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run_flags(s)
     s.set_defaults(func=_cmd_reproduce)
 
     s = sub.add_parser("run", help="run scenario file(s) (TOML); write summary.json, .npz, figures")
     s.add_argument("scenario", nargs="+", help="scenario .toml file(s)")
     s.add_argument("--out", required=True, help="output folder")
-    s.add_argument("--html", action="store_true", help="also write a Meshcat HTML player per run")
-    s.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run_flags(s)
+    s.add_argument(
+        "--check",
+        action="store_true",
+        help="check everything (scenarios, robots, q0, limits, output names) and write nothing",
+    )
     s.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("scenarios", help="list the shipped scenario files")
@@ -160,6 +211,39 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
+def _limits(args) -> dict:
+    from .bounds import parse_assignment
+
+    changes = dict(parse_assignment(a) for a in args.limit)
+    if getattr(args, "max_steps", None) is not None:
+        if args.max_steps <= 0:
+            from .errors import InvalidInput
+
+            raise InvalidInput("--max-steps", f"must be > 0, got {args.max_steps}")
+        changes["max_steps"] = args.max_steps
+    return changes
+
+
+def _dispatch(args) -> int:
+    from . import bounds
+
+    with bounds.override(**_limits(args)):
+        if args.debug:
+            return int(args.func(args) or 0)
+        # non-finite intermediates are recorded (the `nonfinite` series, --strict);
+        # numpy's floating-point warnings would only repeat that on stderr
+        with np_quiet(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.func(args) or 0)
+
+
+def np_quiet():
+    """``numpy.errstate(all="ignore")`` (numpy imported only when a command needs it)."""
+    import numpy as np
+
+    return np.errstate(all="ignore")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pinavoid`` console script."""
     parser = build_parser()
@@ -167,11 +251,20 @@ def main(argv: list[str] | None = None) -> int:
     args._written = []
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        return int(args.func(args) or 0)
+        return _dispatch(args)
     except PinavoidError as exc:
         if args.debug:
             traceback.print_exc()
-        print(f"pinavoid: error: {exc}", file=sys.stderr)
+        print(f"pinavoid: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        if args.debug:
+            traceback.print_exc()
+        print(
+            "pinavoid: error: out of memory (lower the limits: see --limit and "
+            "docs/guarantees.md); nothing was written",
+            file=sys.stderr,
+        )
         return 2
     except BrokenPipeError:  # e.g. `pinavoid info panda | head`
         sys.stderr.close()
@@ -181,13 +274,16 @@ def main(argv: list[str] | None = None) -> int:
         written = args._written
         if written:
             print(
-                f"pinavoid: interrupted; {len(written)} complete file(s) were written:",
+                f"pinavoid: interrupted after all {len(written)} file(s) were written:",
                 file=sys.stderr,
             )
             for p in written:
                 print(f"  {p}", file=sys.stderr)
         else:
-            print("pinavoid: interrupted; no file was written", file=sys.stderr)
+            print(
+                "pinavoid: interrupted; no file was written (a run writes all its files or none)",
+                file=sys.stderr,
+            )
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)

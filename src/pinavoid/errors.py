@@ -66,6 +66,20 @@ class URDFError(PinavoidError):
         super().__init__(f"URDF {self.path}: {reason}")
 
 
+class SRDFError(PinavoidError):
+    """An SRDF file (self-collision pairs to disable) could not be read or parsed.
+
+    Attributes:
+        path: the SRDF file.
+        reason: what went wrong.
+    """
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"SRDF {self.path}: {reason}")
+
+
 class FrameNotFound(PinavoidError):
     """A frame (or link) name is not in the model.
 
@@ -131,3 +145,61 @@ class OutputError(PinavoidError):
 
 class ViewerError(PinavoidError):
     """The Meshcat viewer could not be started or reached."""
+
+
+class ResourceLimitError(PinavoidError):
+    """An input would cost more (steps, memory, frames, model size) than a limit allows.
+
+    Checked before anything is allocated (:mod:`pinavoid.bounds`).
+
+    Attributes:
+        what: the thing bounded.
+        estimate: its estimated cost.
+        limit: the limit in force.
+        limit_name: the :class:`pinavoid.bounds.Limits` field (``--limit NAME=VALUE``).
+    """
+
+    def __init__(
+        self,
+        what: str,
+        estimate: float,
+        limit: float,
+        limit_name: str,
+        unit: str = "",
+        detail: str = "",
+    ):
+        from .bounds import format_bytes
+
+        self.what = what
+        self.estimate = estimate
+        self.limit = limit
+        self.limit_name = limit_name
+        if unit == "bytes":
+            est, lim = format_bytes(estimate), format_bytes(limit)
+        else:
+            word = f" {unit}" if unit else ""
+            est = f"{estimate:.4g}{word}" if estimate == estimate else f"an undefined number{word}"
+            lim = f"{limit:.4g}{word}"
+        how = f" ({detail})" if detail else ""
+        super().__init__(
+            f"{what} would need {est}{how}, over the limit of {lim}; "
+            f"raise it with --limit {limit_name}=VALUE (pinavoid.bounds.override)"
+        )
+
+
+class NumericalError(PinavoidError):
+    """A run had steps with non-finite intermediate values (``--strict``).
+
+    Attributes:
+        run: ``scenario/variant``.
+        steps: how many steps.
+    """
+
+    def __init__(self, run: str, steps: int, total: int):
+        self.run = run
+        self.steps = steps
+        self.total = total
+        super().__init__(
+            f"run {run}: {steps} of {total} steps had non-finite intermediate values "
+            "(the solver zeroed their joint velocity); --strict makes this an error"
+        )

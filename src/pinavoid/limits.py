@@ -21,17 +21,103 @@ Two pure functions, meant to be hooked into the solver and the simulator:
   velocity that is actually executed, so what is recorded is what moved the robot
   (a clamp of q after integration would record a velocity the robot did not have).
 
-Both assume a vector space of joints (``nq == nv``: revolute and prismatic joints); joints
-with an infinite limit (continuous joints) are left free on that side.
+Both work on one coordinate per degree of freedom (shape (nv,)): the joint angle or
+position of a bounded joint, anything on an unbounded one. A joint with an infinite limit is
+left free on that side, so continuous joints (cos/sin pairs in ``q``), mimic joints (no
+coordinate of their own) and multi-DOF joints (spherical, planar, free flyer) are never
+pushed nor clamped. :func:`dof_limits` gives those per-DOF limits for a Pinocchio model,
+:func:`dof_values` the per-DOF coordinates :math:`\ominus(q_0, q)` of a configuration, and
+:func:`clamp_step_q` the clamp for a configuration of size ``nq`` of any joint types, with
+the step bounds of each bounded joint measured with ``pin.difference``:
+
+.. math::
+
+    \dot q_{min} = \tfrac{1}{\Delta t}\,(q_{lo} \ominus q), \qquad
+    \dot q_{max} = \tfrac{1}{\Delta t}\,(q_{hi} \ominus q)
+
+where :math:`q_{lo}` (:math:`q_{hi}`) is ``q`` with every bounded joint set to its lower
+(upper) limit.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+import pinocchio as pin
 
 from .errors import InvalidInput
 
-__all__ = ["clamp_step", "joint_limit_velocity", "within_limits"]
+__all__ = [
+    "DofLimits",
+    "clamp_step",
+    "clamp_step_q",
+    "dof_limits",
+    "dof_values",
+    "joint_limit_velocity",
+    "within_limits",
+]
+
+
+class DofLimits(NamedTuple):
+    """Position limits per degree of freedom of a model.
+
+    Attributes:
+        lower: shape (nv,) [rad or m], ``-inf`` on unbounded degrees of freedom.
+        upper: shape (nv,) [rad or m], ``+inf`` on unbounded degrees of freedom.
+        q_index: shape (nv,), index in ``q`` of each bounded degree of freedom's
+            coordinate, ``-1`` on unbounded ones.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    q_index: np.ndarray
+
+    @property
+    def bounded(self) -> np.ndarray:
+        """Boolean mask, shape (nv,): True where the degree of freedom has a finite limit."""
+        return self.q_index >= 0
+
+
+def dof_limits(model: pin.Model) -> DofLimits:
+    """Per-DOF position limits of a Pinocchio model.
+
+    A degree of freedom is bounded when its joint has one configuration coordinate per
+    degree of freedom (``nq == nv``: revolute, prismatic, ... joints, on which
+    ``q`` and the tangent space coincide), Pinocchio reports a configuration limit in the
+    tangent space for it, and both URDF limits are finite. Continuous joints
+    (``nq = 2, nv = 1``), mimic joints (``nv = 0``) and spherical / planar / free-flyer
+    joints are unbounded.
+
+    Returns:
+        :class:`DofLimits`, each array of shape (nv,).
+    """
+    lo = np.full(model.nv, -np.inf)
+    hi = np.full(model.nv, np.inf)
+    qi = np.full(model.nv, -1, dtype=np.int64)
+    qlo = np.asarray(model.lowerPositionLimit, dtype=float)
+    qhi = np.asarray(model.upperPositionLimit, dtype=float)
+    for j in model.joints[1:]:
+        if j.nv == 0 or j.nq != j.nv:
+            continue
+        has = list(j.hasConfigurationLimitInTangent)
+        for k in range(j.nv):
+            a, b = qlo[j.idx_q + k], qhi[j.idx_q + k]
+            if k < len(has) and has[k] and np.isfinite(a) and np.isfinite(b) and a <= b:
+                lo[j.idx_v + k], hi[j.idx_v + k] = a, b
+                qi[j.idx_v + k] = j.idx_q + k
+    return DofLimits(lo, hi, qi)
+
+
+def dof_values(model: pin.Model, q) -> np.ndarray:
+    r"""One coordinate per degree of freedom: :math:`\ominus(q_n, q)`, shape (nv,).
+
+    ``pin.difference`` from the neutral configuration :math:`q_n`: the joint angle or
+    position on revolute and prismatic joints (equal to their ``q`` entry), the angle in
+    :math:`(-\pi, \pi]` on continuous joints, the tangent coordinates on multi-DOF joints.
+    Its inverse is ``pin.integrate(model, q_n, v)``.
+    """
+    return np.asarray(pin.difference(model, pin.neutral(model), np.asarray(q, dtype=float)))
 
 
 def _vectors(q, lower, upper) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -114,6 +200,49 @@ def clamp_step(q, dq, dt: float, lower, upper) -> np.ndarray:
     # outside the range on one side: may still move inwards, never outwards
     vmax = np.where(q > hi, 0.0, vmax)
     vmin = np.where(q < lo, 0.0, vmin)
+    return np.clip(dq, vmin, vmax)
+
+
+def clamp_step_q(model: pin.Model, q, dq, dt: float, limits: DofLimits | None = None):
+    r""":func:`clamp_step` for a configuration of any joint types (size ``nq``).
+
+    The step bounds of each bounded degree of freedom are measured with ``pin.difference``
+    from ``q`` to ``q`` with that joint at its lower / upper limit (see the module
+    docstring); unbounded degrees of freedom keep their velocity.
+
+    Args:
+        model: Pinocchio model.
+        q: configuration, shape (nq,).
+        dq: joint velocity, shape (nv,) [rad/s or m/s].
+        dt: time step [s] > 0.
+        limits: :func:`dof_limits` of ``model`` (computed when omitted).
+
+    Returns:
+        The executable velocity, shape (nv,): ``pin.integrate(model, q, dq' * dt)`` is within
+        the limits on every bounded joint that started inside.
+    """
+    q = np.asarray(q, dtype=float)
+    dq = np.asarray(dq, dtype=float)
+    if q.shape != (model.nq,) or not np.all(np.isfinite(q)):
+        raise InvalidInput("q", f"expected finite shape ({model.nq},), got {q.shape}")
+    if dq.shape != (model.nv,) or not np.all(np.isfinite(dq)):
+        raise InvalidInput("dq", f"expected finite shape ({model.nv},), got {dq.shape}")
+    if not dt > 0 or not np.isfinite(dt):
+        raise InvalidInput("dt", f"must be finite and > 0, got {dt!r}")
+    lim = dof_limits(model) if limits is None else limits
+    b = lim.bounded
+    if not b.any():
+        return dq.copy()
+    idx = lim.q_index[b]
+    q_lo, q_hi = q.copy(), q.copy()
+    q_lo[idx], q_hi[idx] = lim.lower[b], lim.upper[b]
+    vmin = np.full(model.nv, -np.inf)
+    vmax = np.full(model.nv, np.inf)
+    vmin[b] = np.asarray(pin.difference(model, q, q_lo))[b] / dt
+    vmax[b] = np.asarray(pin.difference(model, q, q_hi))[b] / dt
+    # outside the range on one side: may still move inwards, never outwards
+    vmax = np.where(vmax < 0.0, 0.0, vmax)
+    vmin = np.where(vmin > 0.0, 0.0, vmin)
     return np.clip(dq, vmin, vmax)
 
 

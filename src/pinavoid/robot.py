@@ -20,12 +20,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import coal
 import numpy as np
 import pinocchio as pin
 
-from ._validate import finite_vector, positive
+from . import bounds
+from ._io import parse_xml, read_input
+from .capsules import CapsuleOverride, LinkCapsule, build_capsules, fit_capsule
+from .capsules import _frame_from_axis as _frame_from_axis  # re-export: obstacles.py uses it
 from .errors import ConfigurationError, FrameNotFound, InvalidInput, RobotNotFound, URDFError
+from .limits import DofLimits, clamp_step_q, dof_limits
+from .limits import dof_values as _dof_values
 
 __all__ = [
     "KNOWN_ARMS",
@@ -61,195 +65,32 @@ KNOWN_ARMS: dict[str, ArmDefaults] = {
     "ur3": ArmDefaults("tool0"),
     "ur5": ArmDefaults("tool0"),
     "ur10": ArmDefaults("tool0"),
-    "kinova": ArmDefaults("EE"),
-    "z1": ArmDefaults("gripperStator"),
+    "kinova": ArmDefaults("j2s6s200_end_effector"),
+    "z1": ArmDefaults("gripperStator", ("jointGripper",)),
+    # the full humanoid, base fixed at its reference posture: every other joint stays free
+    "talos": ArmDefaults("gripper_left_base_link", ("gripper_left_joint", "gripper_right_joint")),
 }
 
 
-@dataclass(frozen=True)
-class LinkCapsule:
-    r"""The capsule that stands for one moving link.
+_FRAME_PREFERENCE = (pin.FrameType.BODY, pin.FrameType.OP_FRAME)
 
-    The capsule is the set of points within ``radius`` of the segment
-    :math:`\{c + s\,u : |s| \le h\}` where the centre :math:`c` and unit axis :math:`u`
-    are fixed in the frame of the link's parent joint.
 
-    Attributes:
-        link: link (body frame) name.
-        frame_id: Pinocchio frame id of the link's body frame.
-        joint_id: Pinocchio id of the joint that moves the link.
-        center_in_joint: capsule centre in the parent joint frame, shape (3,) [m].
-        axis_in_joint: unit capsule axis in the parent joint frame, shape (3,).
-        half_length: half length of the axis segment, :math:`h` [m] (0 for a sphere).
-        radius: capsule radius [m].
-        origin: where it came from: ``"urdf-cylinder"``, ``"urdf-capsule"``,
-            ``"urdf-sphere"``, ``"fitted"`` or ``"user"``.
-        geometry_ids: indices in the collision model of the link's real geometry.
+def find_frame(model: pin.Model, name: str) -> int:
+    """Id of the frame called ``name``: its BODY frame, else its OP_FRAME, else the first.
+
+    Raises:
+        FrameNotFound: no frame has that name; the message lists the frame names.
     """
-
-    link: str
-    frame_id: int
-    joint_id: int
-    center_in_joint: np.ndarray
-    axis_in_joint: np.ndarray
-    half_length: float
-    radius: float
-    origin: str
-    geometry_ids: tuple[int, ...] = ()
-
-    @property
-    def rotation_in_joint(self) -> np.ndarray:
-        """Rotation whose z column is the capsule axis, shape (3, 3)."""
-        return _frame_from_axis(self.axis_in_joint)
-
-    def endpoints_in_joint(self) -> tuple[np.ndarray, np.ndarray]:
-        """The axis segment's two ends in the parent joint frame [m]."""
-        d = self.half_length * self.axis_in_joint
-        return self.center_in_joint - d, self.center_in_joint + d
-
-
-def _frame_from_axis(axis: np.ndarray) -> np.ndarray:
-    """A rotation matrix whose third column is ``axis`` (unit)."""
-    z = axis / np.linalg.norm(axis)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
-
-
-def fit_capsule(
-    points: np.ndarray, point_radii: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    r"""Fit a capsule that contains every ball :math:`B(p_i, \rho_i)`.
-
-    For each candidate axis (the principal axis of the points and the three coordinate
-    axes) the tightest capsule along it is exact: radius
-    :math:`r = \max_i (\rho^\perp_i + \rho_i)` and segment ends
-    :math:`t_{max} = \max_i\, t_i - \sqrt{(r-\rho_i)^2 - (\rho^\perp_i)^2}` (and
-    symmetrically :math:`t_{min}`), :math:`t_i` the axial and :math:`\rho^\perp_i` the
-    radial coordinate. The candidate of least volume wins.
-
-    Args:
-        points: shape (N, 3) [m].
-        point_radii: shape (N,), radius of the ball at each point [m]; zeros if omitted.
-
-    Returns:
-        ``(center, axis, half_length, radius)``.
-    """
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    rho = np.zeros(len(pts)) if point_radii is None else np.asarray(point_radii, dtype=float)
-    if len(pts) == 0:
-        raise InvalidInput("points", "cannot fit a capsule to no points")
-    mean = pts.mean(axis=0)
-    candidates = [np.eye(3)[i] for i in range(3)]
-    if len(pts) >= 2:
-        _, _, vt = np.linalg.svd(pts - mean, full_matrices=False)
-        candidates.insert(0, vt[0])
-    best = None
-    for axis in candidates:
-        axis = axis / np.linalg.norm(axis)
-        basis = _frame_from_axis(axis)[:, :2]
-        flat = (pts - mean) @ basis
-        # Place the axis line at the centre of the smallest circle around the projected
-        # balls (Badoiu-Clarkson iterations); the radius below is exact for that line.
-        centre2 = flat.mean(axis=0)
-        for k in range(1, 200):
-            far = int(np.argmax(np.linalg.norm(flat - centre2, axis=1) + rho))
-            centre2 = centre2 + (flat[far] - centre2) / (k + 1)
-        origin = mean + basis @ centre2
-        rel = pts - origin
-        t = rel @ axis
-        perp = np.linalg.norm(rel - np.outer(t, axis), axis=1)
-        radius = float(np.max(perp + rho))
-        slack = np.sqrt(np.maximum((radius - rho) ** 2 - perp**2, 0.0))
-        t_max = float(np.max(t - slack))
-        t_min = float(np.min(t + slack))
-        if t_max < t_min:  # all balls fit in one sphere around the axis point
-            t_mid = 0.5 * (t_max + t_min)
-            t_max = t_min = t_mid
-        half = 0.5 * (t_max - t_min)
-        volume = math.pi * radius**2 * 2 * half + 4.0 / 3.0 * math.pi * radius**3
-        if best is None or volume < best[0] - 1e-15:
-            center = origin + 0.5 * (t_max + t_min) * axis
-            best = (volume, center, axis, half, radius)
-    assert best is not None
-    return best[1], best[2], best[3], best[4]
-
-
-def _geometry_balls(geom: Any, placement: pin.SE3) -> tuple[np.ndarray, np.ndarray]:
-    """Points and ball radii whose union's hull contains a Coal geometry, in the placement's frame."""
-    R, p = placement.rotation, placement.translation
-    if isinstance(geom, coal.Sphere):
-        return p.reshape(1, 3), np.array([geom.radius])
-    if isinstance(geom, coal.Capsule):
-        ends = np.array([[0, 0, -geom.halfLength], [0, 0, geom.halfLength]])
-        return ends @ R.T + p, np.full(2, geom.radius)
-    if isinstance(geom, coal.Cylinder):
-        # circumscribed 32-gons on both rims contain the rims exactly
-        k = 32
-        r = geom.radius / math.cos(math.pi / k)
-        ang = np.arange(k) * 2 * math.pi / k
-        ring = np.column_stack([r * np.cos(ang), r * np.sin(ang)])
-        pts = np.vstack(
-            [
-                np.column_stack([ring, np.full(k, -geom.halfLength)]),
-                np.column_stack([ring, np.full(k, geom.halfLength)]),
-            ]
-        )
-        return pts @ R.T + p, np.zeros(len(pts))
-    if isinstance(geom, coal.Box):
-        hs = np.asarray(geom.halfSide)
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        return (corners * hs) @ R.T + p, np.zeros(8)
-    verts = None
-    if hasattr(geom, "vertices") and callable(geom.vertices):
-        try:
-            verts = np.asarray(geom.vertices(), dtype=float).reshape(-1, 3)
-        except Exception:
-            verts = None
-    if verts is None or len(verts) == 0:
-        geom.computeLocalAABB()
-        lo, hi = np.asarray(geom.aabb_local.min_), np.asarray(geom.aabb_local.max_)
-        verts = np.array(
-            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-        )
-    return verts @ R.T + p, np.zeros(len(verts))
-
-
-def _primitive_capsule(
-    geom: Any, placement: pin.SE3
-) -> tuple[np.ndarray, np.ndarray, float, float, str] | None:
-    """Exact capsule of a single cylinder, capsule or sphere, in the placement's frame."""
-    z = placement.rotation[:, 2].copy()
-    if isinstance(geom, coal.Cylinder):
-        return (
-            placement.translation.copy(),
-            z,
-            float(geom.halfLength),
-            float(geom.radius),
-            "urdf-cylinder",
-        )
-    if isinstance(geom, coal.Capsule):
-        return (
-            placement.translation.copy(),
-            z,
-            float(geom.halfLength),
-            float(geom.radius),
-            "urdf-capsule",
-        )
-    if isinstance(geom, coal.Sphere):
-        return (
-            placement.translation.copy(),
-            np.array([0.0, 0.0, 1.0]),
-            0.0,
-            float(geom.radius),
-            "urdf-sphere",
-        )
-    return None
-
-
-CapsuleOverride = tuple[Sequence[float], Sequence[float], float]
+    if not isinstance(name, str):
+        raise FrameNotFound(str(name), sorted({f.name for f in model.frames}))
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not ids:
+        raise FrameNotFound(name, sorted({f.name for f in model.frames}))
+    for kind in _FRAME_PREFERENCE:
+        for i in ids:
+            if model.frames[i].type == kind:
+                return i
+    return ids[0]
 
 
 class Robot:
@@ -268,11 +109,21 @@ class Robot:
         capsules: one capsule per moving link, tuple of :class:`LinkCapsule`.
         q0: reference configuration, shape (nq,).
         source: where the model came from (path or name).
+        srdf_path: the robot's SRDF (collision pairs to disable, reference postures), or
+            ``None``: the one given to :func:`load_robot`, else the example-robot-data
+            robot's own.
         spec: the :func:`load_robot` arguments that rebuild this robot (``None`` when
             built from models), stored in run files so a run can be replayed.
+
+    Configurations ``q`` have ``nq`` entries and velocities ``nv``; they differ when the
+    model has continuous joints (a cos/sin pair in ``q`` for one angle), mimic joints (no
+    entry of their own) or multi-DOF joints. :meth:`q_from_dof` and :meth:`dof_values`
+    convert between ``q`` and one value per degree of freedom; configurations are moved
+    with ``pin.integrate`` and compared with ``pin.difference``.
     """
 
     spec: dict | None = None
+    srdf_path: Path | None = None
 
     def __init__(
         self,
@@ -287,12 +138,6 @@ class Robot:
     ):
         if model.nv == 0:
             raise URDFError(source or name or "<model>", "the model has no movable joint")
-        if model.nq != model.nv:
-            raise InvalidInput(
-                "model",
-                "only joints with nq == nv (revolute, prismatic, fixed) are supported; "
-                f"got nq={model.nq}, nv={model.nv}",
-            )
         self.model = model
         self.collision_model = (
             collision_model if collision_model is not None else pin.GeometryModel()
@@ -300,7 +145,16 @@ class Robot:
         self.visual_model = visual_model if visual_model is not None else pin.GeometryModel()
         self.name = name or model.name or "robot"
         self.source = source or self.name
+        data_size = bounds.format_bytes(bounds.pin_data_bytes(model.nv))
+        bounds.check(  # before the first createData: Pinocchio's Data grows as nv^3
+            f"robot {self.name}",
+            model.nv,
+            "max_dofs",
+            "DOF",
+            f"a Pinocchio Data of {model.nv} DOF takes ~{data_size}",
+        )
         self.data = model.createData()
+        self.dof_limits: DofLimits = dof_limits(model)
         if ee_frame is None:
             body_frames = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
             ee_frame = body_frames[-1] if body_frames else model.frames[len(model.frames) - 1].name
@@ -309,7 +163,9 @@ class Robot:
         if q0 is None:
             q0 = pin.neutral(model)
         self.q0 = self.check_q(q0, "q0")
-        self.capsules: tuple[LinkCapsule, ...] = self._build_capsules(capsules or {})
+        self.capsules: tuple[LinkCapsule, ...] = build_capsules(
+            model, self.collision_model, capsules or {}
+        )
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -337,80 +193,6 @@ class Robot:
         """
         return cls(model, collision_model, visual_model, ee_frame, capsules, q0, name)
 
-    def _build_capsules(
-        self, overrides: Mapping[str, CapsuleOverride | None]
-    ) -> tuple[LinkCapsule, ...]:
-        model = self.model
-        by_frame: dict[int, list[int]] = {}
-        for gid, geom in enumerate(self.collision_model.geometryObjects):
-            if geom.parentJoint == 0:
-                continue  # fixed to the world: cannot be moved away from anything
-            by_frame.setdefault(int(geom.parentFrame), []).append(gid)
-        link_names = {model.frames[fid].name for fid in by_frame}
-        for name in overrides:
-            if name not in link_names and not model.existFrame(name):
-                raise FrameNotFound(name, sorted(link_names), what="link")
-        caps: list[LinkCapsule] = []
-        for fid, gids in by_frame.items():
-            frame = model.frames[fid]
-            if frame.name in overrides:
-                continue
-            joint_id = int(frame.parentJoint)
-            if len(gids) == 1:
-                g = self.collision_model.geometryObjects[gids[0]]
-                prim = _primitive_capsule(g.geometry, g.placement)
-                if prim is not None:
-                    c, u, h, r, origin = prim
-                    caps.append(
-                        LinkCapsule(frame.name, fid, joint_id, c, u, h, r, origin, tuple(gids))
-                    )
-                    continue
-            pts, radii = [], []
-            for gid in gids:
-                g = self.collision_model.geometryObjects[gid]
-                p, rho = _geometry_balls(g.geometry, g.placement)
-                pts.append(p)
-                radii.append(rho)
-            c, u, h, r = fit_capsule(np.vstack(pts), np.concatenate(radii))
-            caps.append(LinkCapsule(frame.name, fid, joint_id, c, u, h, r, "fitted", tuple(gids)))
-        for name, spec in overrides.items():
-            if spec is None:
-                continue
-            fid = model.getFrameId(name)
-            frame = model.frames[fid]
-            try:
-                p0, p1, radius = spec
-            except (TypeError, ValueError) as exc:
-                raise InvalidInput(f"capsules[{name!r}]", "expected (p0, p1, radius)") from exc
-            p0 = finite_vector(f"capsules[{name!r}].p0", p0, 3)
-            p1 = finite_vector(f"capsules[{name!r}].p1", p1, 3)
-            radius = positive(f"capsules[{name!r}].radius", radius)
-            if frame.parentJoint == 0:
-                raise InvalidInput(f"capsules[{name!r}]", "link is fixed to the world")
-            # link frame -> parent joint frame
-            a = frame.placement.act(p0)
-            b = frame.placement.act(p1)
-            center = 0.5 * (a + b)
-            length = float(np.linalg.norm(b - a))
-            axis = (b - a) / length if length > 1e-12 else np.array([0.0, 0.0, 1.0])
-            gids = tuple(by_frame.get(fid, ()))
-            caps.append(
-                LinkCapsule(
-                    name,
-                    fid,
-                    int(frame.parentJoint),
-                    center,
-                    axis,
-                    0.5 * length,
-                    radius,
-                    "user",
-                    gids,
-                )
-            )
-        # keep the kinematic order of the chain (by joint, then frame id)
-        caps.sort(key=lambda c: (c.joint_id, c.frame_id))
-        return tuple(caps)
-
     # ----------------------------------------------------------------- queries
     @property
     def nq(self) -> int:
@@ -433,20 +215,24 @@ class Robot:
         return [c.link for c in self.capsules]
 
     def frame_id(self, name: str) -> int:
-        """Pinocchio id of frame ``name``.
+        """Pinocchio id of frame ``name``, unambiguous when several frames share the name.
+
+        A URDF link and the fixed joint that attaches it may have the same name (``z1``'s
+        ``gripperStator``); the link's BODY frame is preferred, then an OP_FRAME, then the
+        frame of lowest id.
 
         Raises:
             FrameNotFound: no such frame; the message lists the frames.
         """
-        if not isinstance(name, str) or not self.model.existFrame(name):
-            raise FrameNotFound(str(name), self.frame_names)
-        return int(self.model.getFrameId(name))
+        return find_frame(self.model, name)
 
     def check_q(self, q: Any, name: str = "q") -> np.ndarray:
-        """Validate a configuration: a finite vector of size ``nq``.
+        """Validate a configuration: a finite vector of size ``nq``, normalised.
+
+        Continuous joints' (cos, sin) pairs and quaternions must have unit norm (to 1e-6).
 
         Raises:
-            ConfigurationError: wrong size or not finite.
+            ConfigurationError: wrong size, not finite or not normalised.
         """
         try:
             arr = np.array(q, dtype=float)
@@ -461,7 +247,91 @@ class Robot:
             )
         if not np.all(np.isfinite(arr)):
             raise ConfigurationError(name, f"must be finite, got {arr.tolist()}")
+        if self._has_lie_joints and not pin.isNormalized(self.model, arr, 1e-6):
+            bad = [
+                self.model.names[j.id]
+                for j in self.model.joints[1:]
+                if j.nq != j.nv and abs(np.linalg.norm(arr[j.idx_q : j.idx_q + j.nq]) - 1.0) > 1e-6
+            ]
+            raise ConfigurationError(
+                name,
+                f"the (cos, sin) pairs / quaternions of joints {bad} must have unit norm; "
+                "give one angle per degree of freedom through Robot.q_from_dof",
+            )
         return arr
+
+    @property
+    def _has_lie_joints(self) -> bool:
+        return self.model.nq != self.model.nv or any(j.nq != j.nv for j in self.model.joints[1:])
+
+    @property
+    def dof_names(self) -> list[str]:
+        """One name per degree of freedom, shape (nv,).
+
+        The joint name, ``name[k]`` on multi-DOF joints; mimic joints have none.
+        """
+        out = []
+        for j in self.model.joints[1:]:
+            jn = self.model.names[j.id]
+            out += [jn] if j.nv == 1 else [f"{jn}[{k}]" for k in range(j.nv)]
+        return out
+
+    def q_from_dof(self, values: Any, name: str = "q") -> np.ndarray:
+        r"""Configuration from one value per degree of freedom: :math:`q_n \oplus v`.
+
+        ``pin.integrate`` from the neutral configuration :math:`q_n`: an angle [rad] or
+        position [m] per revolute / prismatic joint (copied as it is), one angle per
+        continuous joint (its (cos, sin) pair), the tangent coordinates of multi-DOF joints;
+        mimic joints follow their primary joint.
+
+        Args:
+            values: shape (nv,), in the order of :attr:`dof_names`.
+            name: name used in error messages.
+
+        Returns:
+            ``q``, shape (nq,).
+
+        Raises:
+            ConfigurationError: wrong size or not finite.
+        """
+        try:
+            v = np.array(values, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(name, f"expected {self.nv} numbers, got {values!r}") from exc
+        v = v.reshape(-1) if v.ndim <= 1 else v
+        if v.ndim != 1 or v.size != self.nv:
+            raise ConfigurationError(
+                name,
+                f"expected {self.nv} values for {self.name}, one per degree of freedom "
+                f"{self.dof_names}, got {v.size if v.ndim == 1 else v.shape}",
+            )
+        if not np.all(np.isfinite(v)):
+            raise ConfigurationError(name, f"must be finite, got {v.tolist()}")
+        return np.asarray(pin.integrate(self.model, pin.neutral(self.model), v))
+
+    def dof_values(self, q: Any) -> np.ndarray:
+        r"""One value per degree of freedom (inverse of :meth:`q_from_dof`), shape (nv,).
+
+        Continuous joints give their angle in :math:`(-\pi, \pi]`; see
+        :func:`pinavoid.limits.dof_values`.
+        """
+        return _dof_values(self.model, self.check_q(q))
+
+    def clamp_step(self, q: Any, dq: Any, dt: float) -> np.ndarray:
+        """Clip a joint velocity, shape (nv,), so one step keeps the bounded joints inside.
+
+        See :func:`pinavoid.limits.clamp_step_q`.
+        """
+        return clamp_step_q(self.model, self.check_q(q), dq, dt, self.dof_limits)
+
+    def clip_to_limits(self, q: Any) -> np.ndarray:
+        """``q`` with every bounded joint clipped into its limits, shape (nq,)."""
+        q = np.array(q, dtype=float)
+        lim = self.dof_limits
+        b = lim.bounded
+        idx = lim.q_index[b]
+        q[idx] = np.clip(q[idx], lim.lower[b], lim.upper[b])
+        return q
 
     def frame_placement(self, q: Any, frame: str | None = None) -> pin.SE3:
         """Placement of ``frame`` (default: end effector) in the world at ``q``."""
@@ -485,7 +355,8 @@ class Robot:
         fid = self.ee_frame_id if frame is None else self.frame_id(frame)
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        return pin.getFrameJacobian(self.model, self.data, fid, reference).copy()
+        J = pin.getFrameJacobian(self.model, self.data, fid, reference)
+        return np.array(J).reshape(6, self.nv)  # eigenpy gives a 6x1 matrix as shape (6,)
 
     def capsule_segments(self, q: Any) -> np.ndarray:
         """World segment ends of every capsule, shape (L, 2, 3) [m]."""
@@ -508,7 +379,11 @@ class Robot:
 
     @property
     def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """URDF joint position limits (lower, upper), each shape (nq,)."""
+        """Pinocchio's configuration limits (lower, upper), each shape (nq,).
+
+        On continuous joints these bound the (cos, sin) entries; the per-DOF limits, with
+        ``±inf`` on unbounded joints, are :attr:`dof_limits`.
+        """
         return (
             np.asarray(self.model.lowerPositionLimit, dtype=float).copy(),
             np.asarray(self.model.upperPositionLimit, dtype=float).copy(),
@@ -520,9 +395,10 @@ class Robot:
             f"robot        {self.name}",
             f"source       {self.source}",
             f"nq / nv      {self.nq} / {self.nv}",
-            f"joints       {', '.join(self.model.names[1:])}",
+            f"joints       {', '.join(self._joint_labels())}",
             f"end effector {self.ee_frame} (frame {self.ee_frame_id})",
-            f"q0           {np.array2string(self.q0, precision=4)}",
+            f"srdf         {self.srdf_path if self.srdf_path is not None else '-'}",
+            f"q0 per DOF   {np.array2string(self.dof_values(self.q0), precision=4)}",
             f"ee at q0     {np.array2string(self.ee_position(self.q0), precision=4)} m",
             f"capsules     {len(self.capsules)}",
         ]
@@ -532,6 +408,27 @@ class Robot:
                 f"radius {c.radius * 1e3:7.2f} mm  length {2 * c.half_length * 1e3:7.2f} mm  ({c.origin})"
             )
         return "\n".join(lines)
+
+    def _joint_labels(self) -> list[str]:
+        model = self.model
+        mimic = {}
+        for a, b in zip(  # noqa: B905 (pin vectors of one length)
+            getattr(model, "mimicking_joints", []), getattr(model, "mimicked_joints", [])
+        ):
+            mimic[int(a)] = model.names[int(b)]
+        out = []
+        for j in model.joints[1:]:
+            jn = model.names[j.id]
+            lim = self.dof_limits
+            if j.id in mimic:
+                out.append(f"{jn} (mimics {mimic[j.id]})")
+            elif j.nv == 1 and not lim.bounded[j.idx_v]:
+                out.append(f"{jn} (unbounded)")
+            elif j.nv > 1:
+                out.append(f"{jn} ({j.shortname().replace('JointModel', '')})")
+            else:
+                out.append(jn)
+        return out
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nv={self.nv}, ee_frame={self.ee_frame!r}, capsules={len(self.capsules)})"
@@ -568,17 +465,39 @@ def known_robots() -> list[str]:
 
 def _check_urdf_xml(path: Path) -> None:
     try:
-        text = path.read_bytes()
+        text = read_input(path, "URDF")  # size-bounded (max_file_bytes), never a FIFO
     except OSError as exc:
         raise URDFError(str(path), f"cannot be read ({exc.strerror or exc})") from exc
     try:
-        root = ET.fromstring(text)
+        root = parse_xml(text)  # expat: no external entities, no entity bombs, depth <= 64
     except ET.ParseError as exc:
-        line, col = exc.position
-        raise URDFError(str(path), f"malformed XML at line {line}, column {col}: {exc}") from exc
+        line, col = getattr(exc, "position", (0, 0))
+        where = f" at line {line}, column {col}" if line > 0 else ""
+        raise URDFError(str(path), f"malformed XML{where}: {exc}") from exc
     if root.tag != "robot":
         raise URDFError(str(path), f"root element is <{root.tag}>, expected <robot>")
+    _check_urdf_size(path, root)
     _check_urdf_values(path, root)
+    _check_urdf_tree(path, root)
+
+
+#: Degrees of freedom of each URDF joint type (mimic joints counted: an upper bound).
+_URDF_DOFS = {"revolute": 1, "continuous": 1, "prismatic": 1, "planar": 3, "floating": 6}
+
+
+def _check_urdf_size(path: Path, root: ET.Element) -> None:
+    """Refuse, before the C++ parser sees it, a URDF whose model would be too large.
+
+    The link count bounds the recursion of the URDF parser (chains of ~4000 links crash
+    it); the DOF count bounds Pinocchio's ``Data`` (~64 nv^3 bytes, :mod:`pinavoid.bounds`).
+    """
+    nv = sum(_URDF_DOFS.get(j.get("type"), 0) for j in root.findall("joint"))
+    data = bounds.format_bytes(bounds.pin_data_bytes(nv))
+    bounds.check(
+        f"URDF {path}", nv, "max_dofs", "DOF", f"a Pinocchio Data of {nv} DOF takes ~{data}"
+    )
+    n_links = len(root.findall("link"))
+    bounds.check(f"URDF {path}", n_links, "max_links", "links")
 
 
 def _numbers(text: str | None) -> list[float] | None:
@@ -666,12 +585,97 @@ def _parse_urdf(path: Path, call, failed: str):
     return out
 
 
+def _check_urdf_tree(path: Path, root: ET.Element) -> None:
+    """Reject what Pinocchio would model silently wrong: loops, duplicate names, bad mimics.
+
+    urdfdom keeps one parent per link, so a link that is the child of two joints (a
+    kinematic loop) would lose a joint without a word; duplicate names make frames and
+    joints ambiguous. Checked on the XML, before Pinocchio sees the file.
+    """
+    where = str(path)
+    links: dict[str, int] = {}
+    for link in root.findall("link"):
+        name = link.get("name")
+        links[name] = links.get(name, 0) + 1
+    dup = sorted(n for n, c in links.items() if c > 1 and n is not None)
+    if dup:
+        raise URDFError(where, f"duplicate link name(s) {dup}: every <link> needs its own name")
+    joints = root.findall("joint")
+    seen: dict[str, int] = {}
+    for j in joints:
+        seen[j.get("name")] = seen.get(j.get("name"), 0) + 1
+    dup = sorted(n for n, c in seen.items() if c > 1 and n is not None)
+    if dup:
+        raise URDFError(where, f"duplicate joint name(s) {dup}: every <joint> needs its own name")
+    parents: dict[str, list[str]] = {}
+    children: dict[str, list[tuple[str, str]]] = {}
+    for j in joints:
+        child = j.find("child")
+        parent = j.find("parent")
+        if child is None or parent is None:
+            continue  # left to urdfdom, whose message names the joint
+        c, pa = child.get("link"), parent.get("link")
+        parents.setdefault(c, []).append(j.get("name"))
+        children.setdefault(pa, []).append((j.get("name"), c))
+    for link, js in parents.items():
+        if len(js) > 1:
+            raise URDFError(
+                where,
+                f"link {link!r} has {len(js)} parent joints {js}: a kinematic loop, which "
+                "pinavoid (a tree of joints) cannot model; remove all but one of these joints",
+            )
+    by_name = {j.get("name"): j for j in joints}
+    # depth-first joint order, as the URDF parser adds joints
+    order: dict[str, int] = {}
+    roots = [n for n in links if n not in parents]
+    stack = [(n, 0) for n in reversed(roots)]
+    visited: set[str] = set()
+    while stack:
+        link, _ = stack.pop()
+        if link in visited:
+            continue
+        visited.add(link)
+        for _jn, c in reversed(children.get(link, [])):
+            stack.append((c, 0))
+        for jn, _c in children.get(link, []):
+            order.setdefault(jn, len(order))
+    for j in joints:
+        mimic = j.find("mimic")
+        if mimic is None:
+            continue
+        name, primary = j.get("name"), mimic.get("joint")
+        jtype = j.get("type")
+        pre = f"mimic joint {name!r} (mimics {primary!r}) cannot be modelled: "
+        if primary not in by_name:
+            raise URDFError(where, pre + f"there is no joint {primary!r}")
+        ptype = by_name[primary].get("type")
+        if jtype not in ("revolute", "prismatic"):
+            raise URDFError(
+                where, pre + f"Pinocchio mimics revolute or prismatic joints, not {jtype}"
+            )
+        if ptype not in ("revolute", "prismatic"):
+            raise URDFError(
+                where, pre + f"its primary joint must be revolute or prismatic, not {ptype}"
+            )
+        if by_name[primary].find("mimic") is not None:
+            raise URDFError(
+                where, pre + f"{primary!r} is itself a mimic joint (chains are not supported)"
+            )
+        if name in order and primary in order and order[primary] > order[name]:
+            raise URDFError(
+                where, pre + "Pinocchio needs the primary joint to come before it in the tree"
+            )
+
+
 def _build_from_urdf(path: Path, package_dirs: Sequence[str] | None):
     _check_urdf_xml(path)
     dirs = [str(d) for d in (package_dirs or [])]
     dirs.append(str(path.parent))
+    # mimic=True: a <mimic> joint follows its primary joint and has no degree of freedom
     model = _parse_urdf(
-        path, lambda: pin.buildModelFromUrdf(str(path)), "Pinocchio could not parse it: {detail}"
+        path,
+        lambda: pin.buildModelFromUrdf(str(path), mimic=True),
+        "Pinocchio could not parse it: {detail}",
     )
     geoms = []
     for kind, label in (
@@ -689,18 +693,166 @@ def _build_from_urdf(path: Path, package_dirs: Sequence[str] | None):
     return model, geoms[0], geoms[1]
 
 
+_DUP_SUFFIX = "#pinavoid-dup"
+
+
+def _dedupe_frame_names(model, restore: dict[str, str] | None = None) -> dict[str, str]:
+    """Suffix the non-BODY duplicates of a frame name (or, with ``restore``, undo it)."""
+    if restore is not None:
+        for i, f in enumerate(model.frames):
+            if f.name in restore:
+                f = model.frames[i]
+                f.name = restore[f.name]
+                model.frames[i] = f
+        return {}
+    renamed: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    for f in model.frames:
+        counts[f.name] = counts.get(f.name, 0) + 1
+    keep = {n: find_frame(model, n) for n, c in counts.items() if c > 1}
+    for i, f in enumerate(model.frames):
+        if f.name in keep and keep[f.name] != i:
+            new = f"{f.name}{_DUP_SUFFIX}{i}"
+            renamed[new] = f.name
+            f = model.frames[i]
+            f.name = new
+            model.frames[i] = f
+    return renamed
+
+
+def _geometry_on(model, gm: pin.GeometryModel) -> pin.GeometryModel:
+    """``gm`` without the objects attached to joints the model does not have."""
+    if all(g.parentJoint < model.njoints for g in gm.geometryObjects):
+        return gm
+    out = pin.GeometryModel()
+    for g in gm.geometryObjects:
+        if g.parentJoint < model.njoints and g.parentFrame < model.nframes:
+            out.addGeometryObject(g)
+    return out
+
+
+def _sanitize_limits(model) -> None:
+    """Make lower <= upper velocity and effort limits, which buildReducedModel requires.
+
+    Some example-robot-data models (``talos_legs``) have their lower velocity limit at +max.
+    """
+    for lo_name, hi_name in (
+        ("lowerVelocityLimit", "upperVelocityLimit"),
+        ("lowerEffortLimit", "upperEffortLimit"),
+    ):
+        if not hasattr(model, lo_name):
+            continue
+        lo, hi = np.asarray(getattr(model, lo_name)), np.asarray(getattr(model, hi_name))
+        if np.any(lo > hi):
+            setattr(model, lo_name, np.where(lo > hi, -np.abs(hi), lo))
+
+
 def _lock(model, collision, visual, q_ref, locked: Sequence[str]):
     if not locked:
         return model, collision, visual, q_ref
+    twice = sorted({n for n in locked if list(locked).count(n) > 1})
+    if twice:
+        raise InvalidInput("locked_joints", f"{twice} listed more than once")
     ids = []
     for name in locked:
         if not model.existJointName(name):
             raise FrameNotFound(name, list(model.names[1:]), what="joint")
-        ids.append(model.getJointId(name))
+        ids.append(int(model.getJointId(name)))
+    # a locked primary joint takes its mimic joints with it
+    for a, b in zip(  # noqa: B905 (pin vectors of one length)
+        getattr(model, "mimicking_joints", []), getattr(model, "mimicked_joints", [])
+    ):
+        if int(b) in ids and int(a) not in ids:
+            ids.append(int(a))
+    ids.sort()
+    _sanitize_limits(model)
+    # buildReducedModel looks frames up by name: give duplicate names a temporary suffix
+    renamed = _dedupe_frame_names(model)
     reduced, (rc, rv) = pin.buildReducedModel(model, [collision, visual], ids, q_ref)
+    if renamed:
+        _dedupe_frame_names(model, restore=renamed)
+        _dedupe_frame_names(reduced, restore=renamed)
     kept = [j for j in range(1, model.njoints) if j not in ids]
-    q_red = np.concatenate([q_ref[model.idx_qs[j] : model.idx_qs[j] + model.nqs[j]] for j in kept])
+    q_red = np.concatenate(
+        [q_ref[model.idx_qs[j] : model.idx_qs[j] + model.nqs[j]] for j in kept] or [np.zeros(0)]
+    )
     return reduced, rc, rv, q_red
+
+
+def _wrap_into_limits(model, q: np.ndarray) -> np.ndarray:
+    """Shift bounded revolute joints by multiples of 2 pi into their limits where that works.
+
+    Reference postures are sometimes given modulo 2 pi (example-robot-data ``kinova``: joint 3
+    at -pi/2 with limits [0.33, 5.95] rad); the same pose inside the limits is what the
+    limit handling needs.
+    """
+    q = np.array(q, dtype=float)
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    for j in model.joints[1:]:
+        short = j.shortname()
+        if j.nq != 1 or j.nv != 1 or not (short.startswith("JointModelR") and "RUB" not in short):
+            continue
+        i = j.idx_q
+        if not (np.isfinite(lo[i]) and np.isfinite(hi[i])) or lo[i] <= q[i] <= hi[i]:
+            continue
+        k = math.ceil((lo[i] - q[i]) / (2 * math.pi))
+        shifted = q[i] + 2 * math.pi * k
+        if lo[i] <= shifted <= hi[i]:
+            q[i] = shifted
+    return q
+
+
+BASES = ("fixed",)
+
+
+def base_placement_se3(placement: Any) -> pin.SE3:
+    """A base placement as a ``pin.SE3``.
+
+    Accepts an ``SE3``, ``[x, y, z]``, ``[x, y, z, roll, pitch, yaw]`` or
+    ``[x, y, z, qx, qy, qz, qw]`` ([m], [rad], unit quaternion).
+
+    Raises:
+        InvalidInput: another size, not finite, or a quaternion that is not unit.
+    """
+    if isinstance(placement, pin.SE3):
+        return placement.copy()
+    try:
+        v = np.array(placement, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(
+            "base_placement", f"expected 3, 6 or 7 numbers, got {placement!r}"
+        ) from exc
+    if v.size not in (3, 6, 7) or not np.all(np.isfinite(v)):
+        raise InvalidInput(
+            "base_placement",
+            "expected [x, y, z], [x, y, z, roll, pitch, yaw] or [x, y, z, qx, qy, qz, qw], "
+            f"finite, got {v.tolist()}",
+        )
+    if v.size == 3:
+        return pin.SE3(np.eye(3), v)
+    if v.size == 6:
+        return pin.SE3(pin.rpy.rpyToMatrix(*v[3:]), v[:3])
+    if abs(np.linalg.norm(v[3:]) - 1.0) > 1e-6:
+        raise InvalidInput("base_placement", f"quaternion {v[3:].tolist()} is not unit")
+    return pin.XYZQUATToSE3(v)
+
+
+def _place_base(model, collision, visual, M: pin.SE3) -> None:
+    """Move everything attached to the world (root joints, their frames, fixed geometry) by M."""
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = M * model.jointPlacements[j]
+    for f in model.frames:
+        if f.parentJoint == 0 and f.name != "universe":
+            f.placement = M * f.placement
+    for gm in (collision, visual):
+        for g in gm.geometryObjects:
+            if g.parentJoint == 0:
+                g.placement = M * g.placement
+
+
+def _is_floating_root(model) -> bool:
+    return model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer"
 
 
 def load_robot(
@@ -709,12 +861,20 @@ def load_robot(
     package_dirs: Sequence[str | os.PathLike] | None = None,
     capsules: Mapping[str, CapsuleOverride | None] | None = None,
     locked_joints: Sequence[str] | None = None,
+    base: str = "fixed",
+    base_placement: Any = None,
+    srdf: str | os.PathLike | None = None,
 ) -> Robot:
     """Load a robot from a URDF path, a shipped name or an example-robot-data name.
 
+    URDF files are parsed with Pinocchio's ``mimic=True``: a ``<mimic>`` joint follows its
+    primary joint and adds no degree of freedom. Continuous joints are (cos, sin) pairs
+    in ``q`` (``nq > nv``). Kinematic loops, duplicate names and mimic joints Pinocchio
+    cannot model are a :class:`~pinavoid.errors.URDFError` naming the link or joint.
+
     Args:
         source: a URDF file path; ``"planar_3r"`` (the paper's arm, shipped); or an
-            example-robot-data name such as ``"panda"``, ``"xarm7"``, ``"talos_arm"``.
+            example-robot-data name such as ``"panda"``, ``"xarm7"``, ``"talos"``.
         ee_frame: end-effector frame; by default the arm's usual tool frame for known
             arms (:data:`KNOWN_ARMS`), else the model's last body frame.
         package_dirs: folders in which ``package://`` mesh URIs are resolved; the URDF's
@@ -722,12 +882,28 @@ def load_robot(
         capsules: per-link capsule overrides, see :meth:`Robot.from_models`.
         locked_joints: joints to lock at the reference configuration; by default the
             grippers of known arms (:data:`KNOWN_ARMS`).
+        base: ``"fixed"`` (the only value supported): a floating base (example-robot-data
+            humanoids and quadrupeds) is locked, every other joint stays free.
+        base_placement: world placement of the base ([x, y, z], [x, y, z, roll, pitch,
+            yaw], [x, y, z, qx, qy, qz, qw] or a ``pin.SE3``; [m], [rad]); by default the
+            URDF's world frame, or for a floating base its reference posture's placement.
+        srdf: an SRDF file for the robot (self-collision pairs to disable); by default an
+            example-robot-data robot's own SRDF, none for URDF files.
 
     Raises:
         RobotNotFound: ``source`` is neither a file nor a known name.
-        URDFError: the URDF is missing, unreadable, malformed or has no movable joint.
+        URDFError: the URDF is missing, unreadable, malformed, has no movable joint, a
+            loop, duplicate names or a mimic joint that cannot be modelled; or ``srdf`` is
+            not a file.
         FrameNotFound: ``ee_frame`` or a locked joint is not in the model.
+        InvalidInput: ``base`` or ``base_placement`` is not valid.
     """
+    if base not in BASES:
+        raise InvalidInput(
+            "base",
+            f"{base!r} is not supported; valid: {list(BASES)} (see docs/robots.md on floating bases)",
+        )
+    M_base = None if base_placement is None else base_placement_se3(base_placement)
     text = os.fspath(source)
     if text.startswith("example-robot-data:"):
         text = text.split(":", 1)[1]
@@ -735,6 +911,7 @@ def load_robot(
     path = None
     name = text
     defaults = KNOWN_ARMS.get(text)
+    srdf_path: Path | None = None
     if text in shipped:
         path = shipped[text]
     elif os.path.sep in text or text.lower().endswith((".urdf", ".xml")) or os.path.exists(text):
@@ -750,35 +927,63 @@ def load_robot(
         src = str(path)
     else:
         import example_robot_data as erd
+        from example_robot_data.robots_loader import loader as erd_loader
 
         if text not in erd.ROBOTS:
             raise RobotNotFound(text, known_robots())
         try:
-            r = erd.load(text)
+            with _CapturedStderr():
+                inst = erd_loader(text)
         except Exception as exc:
             raise URDFError(text, f"example-robot-data could not load it: {exc}") from exc
+        r = inst.robot
         model, collision, visual = r.model, r.collision_model, r.visual_model
+        # talos_legs keeps the geometry of the joints it dropped: keep only what is attached
+        collision, visual = (_geometry_on(model, gm) for gm in (collision, visual))
         q_ref = np.asarray(getattr(r, "q0", pin.neutral(model)), dtype=float).copy()
         src = f"example-robot-data:{text}"
+        erd_srdf = getattr(inst, "srdf_path", None)
+        if erd_srdf and os.path.isfile(erd_srdf):
+            srdf_path = Path(os.path.normpath(erd_srdf))
+    if srdf is not None:
+        srdf_path = Path(os.fspath(srdf))
+        if not srdf_path.is_file():
+            raise URDFError(str(srdf_path), "no such SRDF file")
     locked = (
         list(locked_joints)
         if locked_joints is not None
         else list(defaults.locked_joints if defaults else ())
     )
+    locked_spec = list(locked)
+    if _is_floating_root(model):
+        # base = "fixed": lock the free flyer at the reference posture's (or the given) placement
+        if M_base is not None:
+            q_ref[:7] = pin.SE3ToXYZQUAT(M_base)
+            M_base = None
+        locked = [model.names[1], *[j for j in locked if j != model.names[1]]]
     model, collision, visual, q_ref = _lock(model, collision, visual, q_ref, locked)
+    q_ref = _wrap_into_limits(model, q_ref)
+    if M_base is not None:
+        _place_base(model, collision, visual, M_base)
     if ee_frame is None and defaults is not None and model.existFrame(defaults.ee_frame):
         ee_frame = defaults.ee_frame
     robot = Robot(model, collision, visual, ee_frame, capsules, q_ref, name, src)
+    robot.srdf_path = srdf_path
     robot.spec = {
         "source": str(path) if path is not None and text not in shipped else text,
         "ee_frame": robot.ee_frame,
         "package_dirs": [os.fspath(d) for d in package_dirs or []],
-        "locked_joints": locked,
+        "locked_joints": locked_spec,
         "capsules": None
         if capsules is None
         else {
             k: None if v is None else [list(map(float, v[0])), list(map(float, v[1])), float(v[2])]
             for k, v in capsules.items()
         },
+        "base": base,
+        "base_placement": None
+        if base_placement is None
+        else pin.SE3ToXYZQUAT(base_placement_se3(base_placement)).tolist(),
+        "srdf": None if srdf is None else str(srdf_path),
     }
     return robot

@@ -12,24 +12,31 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
-from .errors import OutputError
+import numpy as np
+
+from . import bounds
+from ._io import OutputSet, safe_name
+from .errors import InvalidInput, NumericalError, ScenarioError
+from .robot import Robot
 from .scenario import Scenario, load_scenario
-from .simulate import simulate
+from .simulate import q0_limit_violations, simulate
+from .solver import AvoidanceSolver
 from .trajectory import Trajectory, atomic_write_text, to_json
 
-__all__ = ["format_table", "run_scenarios"]
+__all__ = ["FIGURE_KINDS", "RunPlan", "format_table", "plan_runs", "run_scenarios"]
+
+#: Figure files written per compared variant: ``{prefix}_{kind}.png``
+#: (:func:`pinavoid.viz.figures.scenario_figures`).
+FIGURE_KINDS = ("locus", "sigma", "joint_velocity", "clearance")
 
 
-def _check_out_dir(out: Path) -> None:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(str(out), exc.strerror or str(exc)) from exc
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise OutputError(str(out), "directory is not writable")
+def _figure_kinds(sc: Scenario) -> tuple[str, ...]:
+    """The figures written per compared variant: no clearance figure without obstacles."""
+    return tuple(k for k in FIGURE_KINDS if sc.obstacles or k != "clearance")
 
 
 def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
@@ -42,18 +49,160 @@ def format_table(rows: Sequence[dict]) -> str:
     """The summary table printed by ``reproduce``/``run`` (mm and rad/s, paper-facing)."""
     head = (
         f"{'scenario':<24s} {'variant':<13s} {'min clear':>10s} {'collided':>8s} {'min σ':>8s} "
-        f"{'max |q̇|':>9s} {'max err':>9s} {'steps':>6s} {'wall':>6s}"
+        f"{'max |q̇|':>9s} {'max |q̈|':>9s} {'at joint':<12s} {'modesw':>6s} {'pairsw':>6s} "
+        f"{'max err':>9s} {'steps':>6s} {'wall':>6s}"
     )
-    units = f"{'':<24s} {'':<13s} {'[mm]':>10s} {'':>8s} {'[m/rad]':>8s} {'[rad/s]':>9s} {'[mm]':>9s} {'':>6s} {'[s]':>6s}"
+    units = (
+        f"{'':<24s} {'':<13s} {'[mm]':>10s} {'':>8s} {'[m/rad]':>8s} {'[rad/s]':>9s} "
+        f"{'[rad/s²]':>9s} {'':<12s} {'':>6s} {'':>6s} {'[mm]':>9s} {'':>6s} {'[s]':>6s}"
+    )
     lines = [head, units, "-" * len(head)]
     for r in rows:
         s = r["summary"]
         lines.append(
             f"{r['scenario']:<24s} {r['variant']:<13s} {_fmt(s['min_clearance_m'], 1e3):>10s} "
             f"{'yes' if s['collided'] else 'no':>8s} {s['min_sigma']:8.4f} {s['max_joint_speed']:9.2f} "
+            f"{_fmt(s.get('max_joint_acceleration'), digits=1):>9s} "
+            f"{str(s.get('max_joint_acceleration_joint') or '-')[-12:]:<12s} "
+            f"{s.get('mode_switches', '-'):>6} {s.get('closest_pair_switches', '-'):>6} "
             f"{s['max_tracking_error_m'] * 1e3:9.2f} {s['steps']:6d} {s['wall_time_s']:6.2f}"
         )
     return "\n".join(lines)
+
+
+@dataclass
+class RunPlan:
+    """Everything checked before a run starts: scenarios, robots, initial states, files.
+
+    Attributes:
+        scenarios: the parsed scenarios, in order.
+        robots: the loaded robot of each scenario (shared between equal specs).
+        q0: the initial configuration of each scenario, inside the joint limits.
+        outputs: the output set, with every file name reserved.
+        warnings: one-line warnings (a projected q0, ...).
+    """
+
+    scenarios: list[Scenario]
+    robots: list[Robot]
+    q0: list[np.ndarray]
+    outputs: OutputSet
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def files(self) -> list[str]:
+        """The file names the run will write, ``summary.json`` last."""
+        return self.outputs.names
+
+
+def _figure_prefix(sc: Scenario, variant: str) -> str:
+    return sc.name if variant == "after" else f"{sc.name}_{variant}"
+
+
+def _initial_q(sc: Scenario, robot: Robot, project: bool) -> tuple[np.ndarray, str | None]:
+    """q0 checked against the robot and its position limits (projected on request)."""
+    q = sc.initial_q(robot)
+    if not sc.task.enforce_position_limits:
+        return q, None
+    bad = q0_limit_violations(robot, q)
+    if not bad:
+        return q, None
+    if not project:
+        raise ScenarioError(
+            sc.path,
+            "q0",
+            f"outside the joint limits ({bad}); fix q0, or pass --project-q0 "
+            "(run_scenarios(project_q0=True)) to start from its projection into the limits",
+        )
+    lim = robot.dof_limits
+    qp = q.copy()
+    idx = lim.q_index[lim.bounded]
+    qp[idx] = np.clip(q[idx], lim.lower[lim.bounded], lim.upper[lim.bounded])
+    return qp, (
+        f"scenario {sc.name}: q0 projected into the joint limits ({bad}); "
+        f"moved by up to {np.max(np.abs(qp - q)):.3g}"
+    )
+
+
+def plan_runs(
+    scenarios: Sequence[str | os.PathLike | Scenario],
+    out_dir: str | os.PathLike,
+    figures: bool = True,
+    html: bool = False,
+    project_q0: bool = False,
+) -> RunPlan:
+    """Check everything a run needs, without running or writing anything.
+
+    In order: every scenario file parses; scenario names are distinct; every robot
+    loads; every q0 fits its robot and lies within the joint limits (or is projected,
+    with a warning, when ``project_q0``); every run's steps and recorded memory are
+    within :mod:`pinavoid.bounds`; every variant's solver builds on its robot (frames,
+    SRDF, self-collision pairs); every output file name is safe, distinct and may be
+    written in ``out_dir`` (nothing there that is not a regular file).
+
+    Raises:
+        PinavoidError: the first problem found (ScenarioError, URDFError,
+            ResourceLimitError, InvalidInput, OutputError, ...).
+    """
+    parsed = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenarios]
+    if not parsed:
+        raise InvalidInput("scenarios", "no scenario given")
+    seen: dict[str, str] = {}
+    for sc in parsed:
+        try:
+            safe_name(sc.name, "name")
+        except InvalidInput as exc:
+            stem = sc.name == Path(sc.path).stem
+            hint = ' (the file name\'s stem; set name = "..." in the file)' if stem else ""
+            raise ScenarioError(sc.path, "name", f"{exc.reason}{hint}") from exc
+        for variant in sc.variants:
+            try:
+                safe_name(variant, "variant name")
+            except InvalidInput as exc:
+                raise ScenarioError(sc.path, f"variants.{variant!r}", exc.reason) from exc
+        if sc.name in seen:
+            raise ScenarioError(
+                sc.path, "name", f"{sc.name!r} is also the name of scenario {seen[sc.name]}"
+            )
+        seen[sc.name] = sc.path
+    outputs = OutputSet(out_dir)
+    robots: list[Robot] = []
+    q0s: list[np.ndarray] = []
+    warnings: list[str] = []
+    cache: dict[str, Robot] = {}
+    for sc in parsed:
+        key = repr(sorted(sc.robot_spec.items()))
+        if key not in cache:
+            cache[key] = sc.load_robot()
+        robot = cache[key]
+        q0, warning = _initial_q(sc, robot, project_q0)
+        if warning:
+            warnings.append(warning)
+        bounds.check_run(f"scenario {sc.name}", sc.task, robot.nq, robot.nv, len(sc.obstacles))
+        for opts in sc.variants.values():
+            # what the solver checks against the robot (frames, SRDF, self-collision pairs)
+            AvoidanceSolver(robot, sc.task.kind, opts)
+        robots.append(robot)
+        q0s.append(q0)
+        names = []
+        for variant in sc.variants:
+            names.append(f"{sc.name}_{variant}.npz")
+            if html:
+                names.append(f"{sc.name}_{variant}.html")
+        if figures and "before" in sc.variants:
+            for variant in sc.variants:
+                if variant != "before":
+                    prefix = _figure_prefix(sc, variant)
+                    names += [f"{prefix}_{kind}.png" for kind in _figure_kinds(sc)]
+        outputs.reserve(names)
+    outputs.reserve(["summary.json"])
+    if any(n.endswith(".png") for n in outputs.names):
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise InvalidInput(
+                "figures", "need matplotlib (pip install 'pinavoid[plot]'), or pass --no-figures"
+            )
+    return RunPlan(parsed, robots, q0s, outputs, warnings)
 
 
 def run_scenarios(
@@ -63,93 +212,118 @@ def run_scenarios(
     html: bool = False,
     stream: TextIO | None = None,
     on_written: Callable[[Path], None] | None = None,
+    strict: bool = False,
+    project_q0: bool = False,
+    warn: Callable[[str], None] | None = None,
 ) -> dict:
-    """Run every variant of every scenario and write the outputs to ``out_dir``.
+    """Run every variant of every scenario and write the outputs to ``out_dir``: all or none.
+
+    Everything is checked first (:func:`plan_runs`): a bad scenario, robot, q0, output
+    name or resource estimate fails before anything runs or is written. The files are
+    then written to a hidden staging folder inside ``out_dir`` and moved into place
+    together once every run is done; any failure (an error, Ctrl-C, SIGTERM, a full
+    disk) removes the staged files, and ``out_dir`` too if this call created it.
 
     Args:
         scenarios: scenario files or parsed :class:`~pinavoid.scenario.Scenario` objects.
         out_dir: output folder (created if missing).
         figures: write the PNG figures (needs matplotlib, the ``plot`` extra).
         html: write a self-contained Meshcat HTML player per run.
-        stream: where progress and the table go (stderr for progress, this for the
-            table); ``None`` is silent.
-        on_written: called with every file once it is complete.
+        stream: where the table goes (progress goes to stderr); ``None`` is silent.
+        on_written: called with every file once all are in place.
+        strict: a run with steps whose intermediate values were non-finite (the
+            summary's ``nonfinite_steps``) is an error instead of a warning.
+        project_q0: start from the projection of a q0 that is outside the joint limits
+            (with a warning) instead of failing.
+        warn: receives one-line warnings (default: printed to stderr as
+            ``pinavoid: warning: ...``).
 
     Returns:
         The summary dict that is written to ``summary.json``.
+
+    Raises:
+        NumericalError: ``strict`` and a run had non-finite steps.
+        PinavoidError: see :func:`plan_runs`; OutputError when writing fails.
     """
+    if warn is None:
+
+        def warn(msg: str) -> None:
+            print(f"pinavoid: warning: {msg}", file=sys.stderr)
+
+    plan = plan_runs(scenarios, out_dir, figures=figures, html=html, project_q0=project_q0)
+    for w in plan.warnings:
+        warn(w)
     out = Path(out_dir)
-    # parse every scenario first: a bad one must not leave an (empty) output folder
-    parsed = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenarios]
-    _check_out_dir(out)
-    written: list[Path] = []
-
-    def done(p: Path) -> None:
-        written.append(p)
-        if on_written is not None:
-            on_written(p)
-
+    outs = plan.outputs
     rows = []
     summary: dict = {"runs": {}, "files": []}
     wall0 = time.perf_counter()
-    for sc in parsed:
-        robot = sc.load_robot()
-        q0 = sc.initial_q(robot)
-        runs: dict[str, Trajectory] = {}
-        for variant, opts in sc.variants.items():
-            label = f"{sc.name}/{variant}"
+    with outs:
+        stage = outs.stage_dir
+        for sc, robot, q0 in zip(plan.scenarios, plan.robots, plan.q0, strict=True):
+            runs: dict[str, Trajectory] = {}
+            for variant, opts in sc.variants.items():
+                label = f"{sc.name}/{variant}"
 
-            def progress(frac: float, label=label) -> None:
+                def progress(frac: float, label=label) -> None:
+                    if stream is not None:
+                        bar = "#" * int(frac * 20)
+                        print(
+                            f"\r  {label:<40s} [{bar:<20s}] {frac * 100:5.1f}%",
+                            end="",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+
+                traj = simulate(
+                    robot,
+                    sc.task,
+                    q0,
+                    sc.obstacles,
+                    opts,
+                    progress=progress,
+                    meta={"scenario": sc.name, "variant": variant, "description": sc.description},
+                )
                 if stream is not None:
-                    bar = "#" * int(frac * 20)
-                    print(
-                        f"\r  {label:<40s} [{bar:<20s}] {frac * 100:5.1f}%",
-                        end="",
-                        file=sys.stderr,
-                        flush=True,
-                    )
+                    print(file=sys.stderr)
+                s = dict(traj.meta["summary"])
+                bad = int(s.get("nonfinite_steps") or 0)
+                if bad:
+                    err = NumericalError(label, bad, int(s["steps"]) + 1)
+                    if strict:
+                        raise err
+                    warn(f"{err}".replace("; --strict makes", "; pinavoid run --strict makes"))
+                runs[variant] = traj
+                traj.save(outs.stage(f"{sc.name}_{variant}.npz"), root=stage)
+                rows.append({"scenario": sc.name, "variant": variant, "summary": s})
+                summary["runs"].setdefault(sc.name, {})[variant] = {
+                    **s,
+                    "options": opts.to_dict(),
+                    "task": sc.task.to_dict(),
+                }
+                if html:
+                    from .viz import save_html
 
-            traj = simulate(
-                robot,
-                sc.task,
-                q0,
-                sc.obstacles,
-                opts,
-                progress=progress,
-                meta={"scenario": sc.name, "variant": variant, "description": sc.description},
-            )
-            if stream is not None:
-                print(file=sys.stderr)
-            runs[variant] = traj
-            npz = traj.save(out / f"{sc.name}_{variant}.npz")
-            done(npz)
-            s = dict(traj.meta["summary"])
-            rows.append({"scenario": sc.name, "variant": variant, "summary": s})
-            summary["runs"].setdefault(sc.name, {})[variant] = {
-                **s,
-                "options": opts.to_dict(),
-                "task": sc.task.to_dict(),
-            }
-            if html:
-                from .viz import save_html
+                    save_html(traj, outs.stage(f"{sc.name}_{variant}.html"), robot=robot)
+            if figures and "before" in runs:
+                from .viz.figures import scenario_figures
 
-                done(save_html(traj, out / f"{sc.name}_{variant}.html", robot=robot))
-        if figures and "before" in runs:
-            from .viz.figures import scenario_figures
-
-            for variant, traj in runs.items():
-                if variant == "before":
-                    continue
-                prefix = sc.name if variant == "after" else f"{sc.name}_{variant}"
-                for p in scenario_figures(runs["before"], traj, out, prefix):
-                    done(Path(p))
-
-    summary["total_wall_time_s"] = time.perf_counter() - wall0
-    summary["files"] = [p.name for p in written] + ["summary.json"]
-    summary_path = out / "summary.json"
-    atomic_write_text(summary_path, to_json(summary))
-    done(summary_path)
+                for variant, traj in runs.items():
+                    if variant == "before":
+                        continue
+                    prefix = _figure_prefix(sc, variant)
+                    written = scenario_figures(runs["before"], traj, stage, prefix)
+                    expected = {outs.stage(f"{prefix}_{k}.png") for k in _figure_kinds(sc)}
+                    extra = {Path(p) for p in written} - expected
+                    if extra:
+                        raise InvalidInput("figures", f"unplanned files {sorted(extra)}")
+        summary["total_wall_time_s"] = time.perf_counter() - wall0
+        summary["files"] = list(outs.names)
+        atomic_write_text(outs.stage("summary.json"), to_json(summary), root=stage)
+    for p in outs.committed:
+        if on_written is not None:
+            on_written(p)
     if stream is not None:
         print(format_table(rows), file=stream)
-        print(f"\nwrote {len(written)} files to {out}", file=stream)
+        print(f"\nwrote {len(outs.committed)} files to {out}", file=stream)
     return summary

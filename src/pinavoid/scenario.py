@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from . import bounds
+from ._io import safe_name
 from .errors import PinavoidError, ScenarioError
 from .obstacles import Box, Capsule, Obstacle, Sphere, make_motion
 from .robot import Robot, load_robot
@@ -41,6 +44,19 @@ def _finite(value: int | float) -> bool:
         return False
 
 
+def _magnitude(path: str, key: str, values: list) -> None:
+    """Every number within ``bounds.current().max_magnitude`` (1e6 by default)."""
+    top = bounds.current().max_magnitude
+    for v in values:
+        if abs(float(v)) > top:
+            raise ScenarioError(
+                path,
+                key,
+                f"{float(v):g} is beyond the largest magnitude accepted ({top:g}; "
+                "--limit max_magnitude=VALUE lifts it)",
+            )
+
+
 def _check(path: str, key: str, value: Any, kind: str) -> Any:
     """Check one value's type; returns it converted (floats, float lists)."""
 
@@ -50,6 +66,8 @@ def _check(path: str, key: str, value: Any, kind: str) -> Any:
     if kind == "str":
         if not isinstance(value, str):
             fail("a string")
+        if "\x00" in value:
+            raise ScenarioError(path, key, "a string must not contain a NUL byte")
         return value
     if kind == "bool":
         if not isinstance(value, bool):
@@ -60,6 +78,7 @@ def _check(path: str, key: str, value: Any, kind: str) -> Any:
             fail("a number")
         if not _finite(value):
             fail("a finite number")
+        _magnitude(path, key, [value])
         return float(value)
     if kind == "float?":
         return None if value is None else _check(path, key, value, "float")
@@ -70,15 +89,25 @@ def _check(path: str, key: str, value: Any, kind: str) -> Any:
             fail("a list of numbers")
         if not all(_finite(v) for v in value):
             fail("finite numbers")
+        _magnitude(path, key, value)
         return [float(v) for v in value]
     if kind == "strs":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             fail("a list of strings")
+        for i, v in enumerate(value):
+            _check(path, f"{key}[{i}]", v, "str")
+        dup = sorted({v for v in value if value.count(v) > 1})
+        if dup:
+            raise ScenarioError(path, key, f"{dup} listed more than once")
         return list(value)
     if kind == "matrix":
         if not isinstance(value, list) or not all(isinstance(r, list) for r in value):
             fail("a list of lists of numbers")
-        return [_check(path, f"{key}[{i}]", r, "vec") for i, r in enumerate(value)]
+        rows = [_check(path, f"{key}[{i}]", r, "vec") for i, r in enumerate(value)]
+        lengths = sorted({len(r) for r in rows})
+        if len(lengths) > 1:
+            raise ScenarioError(path, key, f"rows must have equal lengths, got lengths {lengths}")
+        return rows
     if kind == "table":
         if not isinstance(value, dict):
             fail("a table")
@@ -114,7 +143,15 @@ _TOP = {
     "solver": "table",
     "variants": "table",
 }
-_ROBOT = {"source": "str", "ee_frame": "str", "package_dirs": "strs", "locked_joints": "strs"}
+_ROBOT = {
+    "source": "str",
+    "ee_frame": "str",
+    "package_dirs": "strs",
+    "locked_joints": "strs",
+    "base": "str",
+    "base_placement": "vec",
+    "srdf": "str",
+}
 _TASK = {
     "kind": "str",
     "velocity": "vec",
@@ -148,7 +185,9 @@ def _solver_schema() -> dict[str, str]:
     kinds = {}
     for f in fields(SolverOptions):
         default = f.default
-        if isinstance(default, bool):
+        if "toml" in f.metadata:  # the option declares its TOML kind (e.g. "vec", "bool")
+            kinds[f.name] = f.metadata["toml"]
+        elif isinstance(default, bool):
             kinds[f.name] = "bool"
         elif isinstance(default, str):
             kinds[f.name] = "str"
@@ -192,7 +231,8 @@ class Scenario:
 
     def initial_q(self, robot: Robot) -> np.ndarray:
         """The initial configuration, checked against the robot."""
-        return robot.check_q(robot.q0 if self.q0 is None else self.q0, "q0")
+        # the file gives one value per degree of freedom (nv); q has nq entries
+        return robot.q0.copy() if self.q0 is None else robot.q_from_dof(self.q0, "q0")
 
 
 def _obstacle(path: str, key: str, d: dict) -> Obstacle:
@@ -269,6 +309,11 @@ def parse_scenario(
             raise ScenarioError(path, k, f"unknown key; valid keys: {sorted(_TOP)}")
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     name = _check(path, "name", data.get("name", Path(path).stem), "str")
+    if "name" in data:  # a name from the file's stem is checked where it becomes a file name
+        try:
+            safe_name(name, "name")
+        except PinavoidError as exc:
+            raise ScenarioError(path, "name", exc.reason) from exc
     description = _check(path, "description", data.get("description", ""), "str")
     if "robot" not in data:
         raise ScenarioError(path, "robot", "required table is missing")
@@ -286,6 +331,12 @@ def parse_scenario(
     }
     if "locked_joints" in r:
         robot_spec["locked_joints"] = r["locked_joints"]
+    for k in ("base", "base_placement"):
+        if k in r:
+            robot_spec[k] = r[k]
+    if "srdf" in r:
+        srdf = Path(r["srdf"])
+        robot_spec["srdf"] = str(srdf if srdf.is_absolute() else base / srdf)
     if "q0" in data and "q0_deg" in data:
         raise ScenarioError(path, "q0_deg", "give q0 (rad) or q0_deg, not both")
     q0 = None
@@ -314,6 +365,10 @@ def parse_scenario(
     variants: dict[str, SolverOptions] = {}
     vt = _check(path, "variants", data.get("variants", {}), "table")
     for vname, vdata in vt.items():
+        try:
+            safe_name(vname, "variant name")
+        except PinavoidError as exc:
+            raise ScenarioError(path, f"variants.{vname!r}", exc.reason) from exc
         v = _table(path, f"variants.{vname}", vdata, {"solver": "table", "description": "str"})
         variants[vname] = _options(path, f"variants.{vname}.solver", v.get("solver", {}), solver)
     if not variants:
@@ -327,17 +382,31 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
     Raises:
         ScenarioError: unreadable, not TOML, or not following the format (names the key).
     """
-    p = Path(path)
     try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(str(p), "", f"cannot be read ({exc.strerror or exc})") from exc
+        p = Path(path)
+        limit = bounds.current().max_file_bytes
+        # O_NONBLOCK: opening a FIFO must not wait for a writer
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with open(fd, "rb") as fh:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise ScenarioError(str(p), "", "is not a regular file")
+            raw = fh.read(limit + 1)
+    except (OSError, ValueError) as exc:  # ValueError: NUL byte in the path
+        raise ScenarioError(
+            str(path), "", f"cannot be read ({getattr(exc, 'strerror', None) or exc})"
+        ) from exc
+    if len(raw) > limit:
+        raise ScenarioError(
+            str(p), "", f"larger than {limit} bytes (--limit max_file_bytes=VALUE lifts it)"
+        )
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise ScenarioError(str(p), "", f"not UTF-8 text ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(p), "", f"not valid TOML: {exc}") from exc
+        raise ScenarioError(str(p), "", f"not valid TOML: {' '.join(str(exc).split())}") from exc
+    except RecursionError as exc:
+        raise ScenarioError(str(p), "", "not valid TOML: nested too deeply") from exc
     return parse_scenario(data, str(p), p.parent)
 
 

@@ -22,15 +22,16 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from . import bounds
 from ._validate import finite_vector, positive
-from .errors import InvalidInput
-from .limits import clamp_step
+from .errors import ConfigurationError, InvalidInput
+from .limits import clamp_step_q
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set, obstacle_to_dict
 from .robot import Robot
 from .solver import MODES, TASK_KINDS, AvoidanceSolver, SolverOptions
 from .trajectory import Trajectory
 
-__all__ = ["Task", "simulate", "summarize"]
+__all__ = ["Task", "joint_accelerations", "q0_limit_violations", "simulate", "summarize"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,12 @@ class Task:
             if self.velocity is None
             else finite_vector("task.velocity", self.velocity, m)
         )
+        top = bounds.current().max_magnitude
+        if np.any(np.abs(v) > top):
+            raise InvalidInput(
+                "task.velocity",
+                f"|velocity| must be <= {top:g} (pinavoid.bounds max_magnitude), got {v.tolist()}",
+            )
         object.__setattr__(self, "_v", v)
         positive("task.duration", self.duration)
         positive("task.dt", self.dt)
@@ -84,7 +91,12 @@ class Task:
             except (TypeError, ValueError) as exc:
                 raise InvalidInput("task.waypoints", "expected (times, points)") from exc
             times = finite_vector("task.waypoints.times", times)
-            pts = np.array(points, dtype=float)
+            try:
+                pts = np.array(points, dtype=float)
+            except (TypeError, ValueError) as exc:  # ragged rows
+                raise InvalidInput(
+                    "task.waypoints.points", "expected equal-length rows of numbers"
+                ) from exc
             dim = 2 if self.kind == "planar" else 3
             if pts.ndim != 2 or pts.shape != (times.size, dim):
                 raise InvalidInput(
@@ -107,8 +119,12 @@ class Task:
 
     @property
     def steps(self) -> int:
-        """Number of integration steps."""
-        return round(self.duration / self.dt)
+        """Number of integration steps.
+
+        Raises:
+            ResourceLimitError: more than :attr:`pinavoid.bounds.Limits.max_steps`.
+        """
+        return bounds.check_steps("task", self)
 
     def reference(
         self, t: float, x0: np.ndarray, R0: np.ndarray
@@ -148,13 +164,72 @@ class Task:
         return d
 
 
-def summarize(traj: Trajectory) -> dict:
-    """Summary metrics of a run (what ``summary.json`` holds per run).
+def _optional_min(series: dict, key: str) -> float | None:
+    """Minimum of the finite values of an optional series, ``None`` when absent or none finite."""
+    v = series.get(key)
+    if v is None:
+        return None
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.min(v)) if v.size else None
+
+
+def joint_accelerations(dq: np.ndarray, t: np.ndarray) -> np.ndarray:
+    r"""Per-step joint accelerations of a recorded run, shape (N, nv) [rad/s²].
+
+    .. math::
+
+        \ddot q_0 = 0, \qquad \ddot q_i = (\dot q_i - \dot q_{i-1}) / (t_i - t_{i-1}),
+
+    the jump between the velocities of two consecutive steps over the step length (the
+    backward difference; what a real arm's acceleration limit bounds).
+
+    Args:
+        dq: joint velocities, shape (N, nv) [rad/s].
+        t: times, shape (N,) [s], strictly increasing.
 
     Returns:
-        dict with ``min_clearance_m``, ``collided``, ``min_sigma``, ``max_joint_speed``
-        [rad/s], ``max_tracking_error_m``, ``final_tracking_error_m``, ``duration_s``,
-        ``steps`` and the fraction of steps in each mode.
+        The accelerations, shape (N, nv) [rad/s²] (m/s² for prismatic joints).
+    """
+    dq = np.asarray(dq, dtype=float).reshape(len(t), -1)
+    out = np.zeros_like(dq)
+    if len(t) > 1:
+        out[1:] = np.diff(dq, axis=0) / np.diff(np.asarray(t, dtype=float))[:, None]
+    return out
+
+
+def _switches(codes: np.ndarray) -> int:
+    """Number of samples whose value differs from the previous sample's."""
+    codes = np.asarray(codes)
+    return int(np.count_nonzero(codes[1:] != codes[:-1])) if len(codes) > 1 else 0
+
+
+def summarize(traj: Trajectory, joint_names: Sequence[str] | None = None) -> dict:
+    r"""Summary metrics of a run (what ``summary.json`` holds per run).
+
+    Smoothness is measured from the recorded joint velocities: with
+    :math:`\ddot q_{i,j} = (\dot q_{i,j} - \dot q_{i-1,j})/\Delta t` (the ``ddq`` series,
+    recomputed from ``dq`` when a run does not record it),
+    ``max_joint_acceleration`` is :math:`\max_{i,j} |\ddot q_{i,j}|` and
+    ``max_joint_acceleration_joint`` the joint where it occurs. ``mode_switches`` counts
+    the steps whose solver mode differs from the previous step's, ``closest_pair_switches``
+    the steps whose closest (link, obstacle) pair differs from the previous step's, both
+    steps having one (a chattering closest pair shows as many switches).
+
+    Args:
+        traj: the run.
+        joint_names: names of the velocity coordinates, shape (nv,) (default
+            ``meta["joint_names"]``, else ``"joint1"``, ... by index).
+
+    Returns:
+        dict with ``min_clearance_m`` [m] (``None`` without obstacles), ``collided``,
+        ``min_sigma``, ``max_joint_speed`` [rad/s], ``max_joint_acceleration`` [rad/s²],
+        ``max_joint_acceleration_joint``, ``max_joint_acceleration_t`` [s],
+        ``mode_switches``, ``closest_pair_switches``, ``min_self_clearance_m`` [m]
+        (``None`` when the run records no finite self-clearance), ``nonfinite_steps``
+        (steps the solver flagged non-finite; 0 when not recorded),
+        ``max_tracking_error_m``, ``final_tracking_error_m``, ``duration_s``, ``steps`` and
+        the fraction of steps in each mode.
     """
     s = traj.series
     clearance = s["clearance"]
@@ -162,11 +237,37 @@ def summarize(traj: Trajectory) -> dict:
     modes = s["mode"].astype(int)
     frac = {name: float(np.mean(modes == i)) for i, name in enumerate(MODES)}
     min_clear = float(np.min(clearance)) if clearance.size else math.inf
+    min_clear = min_clear if math.isfinite(min_clear) else None  # no obstacle: JSON null
+    t = np.asarray(s["t"], dtype=float)
+    dq = np.asarray(s["dq"], dtype=float).reshape(len(t), -1)
+    ddq = s.get("ddq")
+    ddq = joint_accelerations(dq, t) if ddq is None else np.asarray(ddq, dtype=float)
+    ddq = ddq.reshape(len(t), -1)
+    if ddq.size:
+        i_acc, j_acc = np.unravel_index(int(np.argmax(np.abs(ddq))), ddq.shape)
+        max_acc = float(abs(ddq[i_acc, j_acc]))
+        names = list(joint_names or traj.meta.get("joint_names") or [])
+        acc_joint = names[j_acc] if j_acc < len(names) else f"joint{j_acc + 1}"
+        acc_t = float(t[i_acc])
+    else:
+        max_acc, acc_joint, acc_t = None, None, None
+    link = np.asarray(s["link_index"]).astype(int)
+    obst = np.asarray(s["obstacle_index"]).astype(int)
+    both = (link[1:] >= 0) & (link[:-1] >= 0)
+    changed = (link[1:] != link[:-1]) | (obst[1:] != obst[:-1])
+    nonfinite = s.get("nonfinite")
     return {
         "min_clearance_m": min_clear,
-        "collided": bool(min_clear < 0.0),
+        "collided": bool(min_clear is not None and min_clear < 0.0),
         "min_sigma": float(np.min(s["sigma_min"])),
-        "max_joint_speed": float(np.max(np.abs(s["dq"]))),
+        "max_joint_speed": float(np.max(np.abs(dq))),
+        "max_joint_acceleration": max_acc,
+        "max_joint_acceleration_joint": acc_joint,
+        "max_joint_acceleration_t": acc_t,
+        "mode_switches": _switches(modes),
+        "closest_pair_switches": int(np.count_nonzero(both & changed)),
+        "min_self_clearance_m": _optional_min(s, "self_clearance"),
+        "nonfinite_steps": 0 if nonfinite is None else int(np.count_nonzero(nonfinite)),
         "max_tracking_error_m": float(np.max(err)),
         "final_tracking_error_m": float(err[-1]),
         "duration_s": float(s["t"][-1] - s["t"][0]),
@@ -205,7 +306,11 @@ def simulate(
     options = options if options is not None else SolverOptions()
     solver = AvoidanceSolver(robot, task.kind, options)
     model, data = robot.model, solver.data
-    n = task.steps
+    n = bounds.check_run("simulate", task, robot.nq, robot.nv, len(obs))  # before allocating
+    if task.enforce_position_limits:
+        bad = q0_limit_violations(robot, q)
+        if bad:
+            raise ConfigurationError("q0", f"outside the joint position limits: {bad}")
     k_obs = len(obs)
     dt = task.dt
     rec = {
@@ -225,9 +330,13 @@ def simulate(
         "gain_b": np.zeros(n + 1),
         "mode": np.zeros(n + 1, dtype=np.int8),
         "obstacle_pos": np.zeros((n + 1, k_obs, 3)),
+        "self_clearance": np.full(n + 1, np.nan),
+        "nonfinite": np.zeros(n + 1, dtype=bool),
     }
-    lo, hi = robot.position_limits
-    clamp = task.enforce_position_limits and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+    state = None  # the solver's memory (previous executed dq, filtered obstacle velocities)
+    # per-DOF limits: unbounded joints (continuous, mimic, multi-DOF) are never clamped
+    limits = robot.dof_limits
+    clamp = task.enforce_position_limits and bool(limits.bounded.any())
     fid = robot.ee_frame_id
     pin.forwardKinematics(model, data, q)
     M0 = pin.updateFramePlacement(model, data, fid)
@@ -247,10 +356,14 @@ def simulate(
             xdot if K == 0 else _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, task.kind),
             obs,
             t,
+            state,
         )
         dq, diag = res
         if clamp and i < n:
-            dq = clamp_step(q, dq, dt, lo, hi)  # the recorded dq is the one executed
+            dq = clamp_step_q(model, q, dq, dt, limits)  # the recorded dq is the one executed
+        state = diag.state._replace(dq=dq) if diag.state is not None else None
+        rec["self_clearance"][i] = diag.self_clearance
+        rec["nonfinite"][i] = diag.nonfinite
         M = data.oMf[fid]
         rec["t"][i] = t
         rec["q"][i] = q
@@ -276,16 +389,18 @@ def simulate(
         if i < n:
             q = pin.integrate(model, q, dq * dt)
             if clamp:
-                # guard against rounding in q + dq*dt (clamp_step already kept the step inside)
-                q = np.minimum(np.maximum(q, lo), hi)
+                # guard against rounding in q + dq*dt (clamp_step_q already kept the step inside)
+                q = robot.clip_to_limits(q)
         if progress is not None and (i % report_every == 0 or i == n):
             progress(i / n if n else 1.0)
     wall = time.perf_counter() - wall0
+    rec["ddq"] = joint_accelerations(rec["dq"], rec["t"])
     traj = Trajectory(rec, {})
     traj.meta = {
         "robot": robot.spec,
         "robot_name": robot.name,
         "ee_frame": robot.ee_frame,
+        "joint_names": _velocity_names(model),
         "task": task.to_dict(),
         "q0": np.asarray(q0, dtype=float).tolist(),
         "obstacles": [obstacle_to_dict(o) for o in obs],
@@ -298,6 +413,16 @@ def simulate(
     return traj
 
 
+def _velocity_names(model) -> list[str]:
+    """Name of every velocity coordinate, shape (nv,): the joint's name (``name[k]`` for multi-DOF)."""
+    names = [""] * model.nv
+    for j in range(1, model.njoints):
+        idx, nv = model.idx_vs[j], model.nvs[j]
+        for k in range(nv):
+            names[idx + k] = model.names[j] if nv == 1 else f"{model.names[j]}[{k}]"
+    return names
+
+
 def _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, kind) -> np.ndarray:
     """Closed-loop command: reference velocity plus K times the pose error."""
     M = solver.robot.frame_placement(q)
@@ -306,3 +431,25 @@ def _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, kind) -> np.ndarray:
     if kind == "pose":
         out[3:6] += K * pin.log3(R_ref @ M.rotation.T)
     return out
+
+
+def q0_limit_violations(robot: Robot, q: np.ndarray, tol: float = 1e-9) -> str:
+    """Which bounded degrees of freedom of ``q`` lie outside their position limits.
+
+    Args:
+        robot: the robot (its per-DOF limits, ``robot.dof_limits``).
+        q: configuration, shape (nq,).
+        tol: accepted excess [rad or m].
+
+    Returns:
+        ``""`` when inside, else e.g. ``"joint4 = 2.5 not in [-1.76, 1.76] ..."``.
+    """
+    lim = robot.dof_limits
+    names = _velocity_names(robot.model)
+    parts = []
+    for k in np.flatnonzero(lim.bounded):
+        v = float(q[lim.q_index[k]])
+        if v < lim.lower[k] - tol or v > lim.upper[k] + tol:
+            parts.append(f"{names[k]} = {v:.6g} not in [{lim.lower[k]:.6g}, {lim.upper[k]:.6g}]")
+    more = f" and {len(parts) - 3} more" if len(parts) > 3 else ""
+    return "; ".join(parts[:3]) + more

@@ -1,21 +1,34 @@
 r"""The solver: gradient projection with distance-switched gains and adaptive DLS (paper eqs. 8-18).
 
 One :meth:`AvoidanceSolver.step` maps (configuration, commanded task velocity, obstacles,
-time) to a joint velocity and a :class:`StepDiagnostics` record:
+time, and optionally the previous step's :class:`SolverState`) to a joint velocity and a
+:class:`StepDiagnostics` record:
 
 .. math::
 
-    \dot q = J_1 \dot x + a\,[N P]^{\dagger}_{\lambda}\,(b\,v_{esc} + v_{obs} - N J_1 \dot x),
+    \dot q = J_1 \dot x + [W N P]^{\dagger}_{\lambda}\,W\,\big(a \circ (v^* - N J_1 \dot x)\big),
     \qquad J_1 = J^\top (J J^\top + C^2 I)^{-1}, \quad P = I - J^+ J,
 
 where :math:`J` is the task Jacobian (rows of Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame
-Jacobian of the end effector), :math:`N` stacks the normal rows :math:`n^\top J_S` of the
-point Jacobian :math:`J_S` at the mark point S of each active link-obstacle pair (paper
-eq. 8, projected on the escape normal :math:`n`), and :math:`[\,\cdot\,]^\dagger_\lambda`
-is a damped pseudo-inverse whose damping grows as the singular values of :math:`NP` vanish
-(the algorithmic singularity the paper leaves open). With ``formulation="point"`` the
-full point velocity :math:`J_S` is used, as printed in eq. 11, with
-:math:`\dot x_S = b\,v_{esc}\,n`.
+Jacobian of the end effector), :math:`N` stacks the normal rows :math:`n_i^\top J_{S,i}` of the
+point Jacobians at the mark points S of the active link-obstacle pairs (paper eq. 8,
+projected on the escape normal :math:`n_i`; self-collision pairs contribute the relative row
+:math:`n_i^\top (J_{S_a} - J_{S_b})`), :math:`v^*_i = b_i v_{esc} + v_{ff,i}` their target
+speeds, :math:`a_i` their gains, :math:`W = \mathrm{diag}(\sqrt{a_i / A})` the continuous
+row weights, and :math:`[\,\cdot\,]^\dagger_\lambda` a damped pseudo-inverse whose damping
+grows as the singular values of :math:`WNP` vanish (the algorithmic singularity the paper
+leaves open). For one pair and :math:`a = A = 1` this is the paper's eq. 18 (with the
+:math:`J_1` reference, see ``nullspace_reference``).
+
+The default law (``SolverOptions()``) is continuous in every input: gains rise along C¹
+ramps from :math:`d_1` to contact (``gain_profile="smooth"``), every pair within
+:math:`d_1` is blended with its weight (``multi="blend"``, no arg-min), the obstacle
+velocity in the feed-forward is low-pass filtered (``feedforward_time_constant``), the
+transition to safety priority is a C¹ blend over ``safety_band`` (``priority="blend"``),
+and optional per-joint acceleration limits bound :math:`|\dot q_k - \dot q_{k-1}|/\Delta t`.
+The paper's law is ``gain_profile="step", multi="closest", priority="switch",
+feedforward_time_constant=0`` (see :data:`PAPER_LAW`). The mathematics is in
+``docs/solver.md``.
 
 The damping follows eq. 17, :math:`C^2 = C_0^2 (1 - \sigma_m/\sigma_0)` for
 :math:`\sigma_m < \sigma_0`, or its C¹ variant :math:`C_0^2 (1 - \sigma_m/\sigma_0)^2`.
@@ -26,14 +39,16 @@ extremely dangerous zone :math:`d < d_2 < d_1` (S is also pushed away at
 :math:`B\,v_{esc}`). ``gain_mapping="printed"`` swaps the thresholds as eq. 13 is printed.
 
 Everything the solver needs per step is preallocated in the solver object; the step is a
-function of its arguments only (the solver's Pinocchio data is scratch space).
+pure function of its arguments (the solver's Pinocchio data is scratch space): the memory
+the continuous law needs (previous joint velocity, filtered obstacle velocities, time) is
+passed in explicitly as ``state`` and returned in ``diagnostics.state``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -49,14 +64,21 @@ from .robot import Robot
 __all__ = [
     "METHODS",
     "MODES",
+    "PAPER_LAW",
     "TASK_KINDS",
     "AvoidanceSolver",
     "SolverOptions",
+    "SolverState",
     "StepDiagnostics",
     "StepResult",
     "damped_inverse_apply",
+    "damped_row_projector",
     "damping",
+    "filter_velocity",
     "gains",
+    "limit_acceleration",
+    "priority_weight",
+    "smoothstep",
 ]
 
 #: Solver methods: the paper's eq. 18, eq. 12 (pseudo-inverse + avoidance), DLS only, plain J⁺.
@@ -65,11 +87,23 @@ METHODS = ("dls+avoid", "pinv+avoid", "dls", "pinv")
 TASK_KINDS = {"planar": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
 #: Per-step modes reported in :class:`StepDiagnostics` (index = code stored in runs).
 MODES = ("tracking", "avoiding", "safety", "plain")
+#: The options that select the paper's (discontinuous) law instead of the continuous default:
+#: step gains (eq. 13), only the closest pair, a hard switch to safety priority, and the
+#: obstacle velocity fed forward unfiltered. ``SolverOptions(**PAPER_LAW)``.
+PAPER_LAW = {
+    "gain_profile": "step",
+    "multi": "closest",
+    "priority": "switch",
+    "feedforward_time_constant": 0.0,
+}
 
 
 @dataclass(frozen=True)
 class SolverOptions:
     r"""Every parameter of the solver, validated on construction.
+
+    The defaults are the continuous law (see the module docstring and ``docs/solver.md``);
+    ``SolverOptions(**PAPER_LAW)`` is the paper's.
 
     Attributes:
         method: one of :data:`METHODS`; ``"dls+avoid"`` is the paper's eq. 18,
@@ -81,18 +115,29 @@ class SolverOptions:
         gain_b: B, the value of gain b in its zone (dimensionless).
         gain_mapping: ``"text"`` (a switched by d1, b by d2: both gains matter) or
             ``"printed"`` (eq. 13 as printed: a by d2, b by d1).
-        gain_profile: ``"step"`` (eq. 13) or ``"smooth"`` (C¹ smoothstep ramps: a from
-            0 at the outer threshold to A at the inner one, b from 0 at its threshold to B
-            at contact).
+        gain_profile: ``"smooth"`` (default; C¹ smoothstep ramps: a from 0 at the outer
+            threshold to A at the inner one, b from 0 at its threshold to B at contact)
+            or ``"step"`` (eq. 13).
         escape_speed: :math:`v_{esc}`, speed of S along the normal when b = 1 [m/s].
         obstacle_feedforward: add the obstacle's approach speed along the normal to the
             escape velocity of S (moving obstacles).
+        feedforward_time_constant: :math:`\tau` [s] of the first-order filter applied to
+            each obstacle's velocity before it is fed forward (see :func:`filter_velocity`);
+            0 feeds the sensed velocity through unfiltered (the paper). Needs the
+            previous step's ``state``; without it the sensed velocity is used.
         formulation: ``"normal"`` (1-D per pair along the normal, default) or
             ``"point"`` (full point velocity of S, eq. 11).
         nullspace_reference: ``"J1"`` (the term cancels the velocity the damped task
             motion gives S, default) or ``"pinv"`` (eq. 18 as printed, :math:`J_S J^+\dot x`).
-        multi: ``"closest"`` (the paper: only the closest pair) or ``"all"`` (every pair
-            within the activation distance contributes one row).
+        multi: ``"blend"`` (default: every pair within :math:`d_1` contributes one row
+            weighted by :math:`\sqrt{a_i/A}` with demand :math:`a_i e_i`), ``"closest"``
+            (the paper: only the closest pair) or ``"all"`` (every pair in range, rows
+            weighted by :math:`\sqrt{a_i/a_{max}}`, term scaled by :math:`a_{max}`).
+        priority: how safety priority is entered below ``safety_distance``: ``"blend"``
+            (default: C¹ blend of the null-space and the safety-first velocities over
+            ``safety_band``, see :func:`priority_weight`) or ``"switch"`` (hard switch).
+        safety_band: width [m] of the blend above ``safety_distance`` (clipped to
+            ``d1 - safety_distance``).
         sigma0: :math:`\sigma_0`, singular value below which DLS damping starts [m/rad].
         c0: :math:`C_0`, maximum damping [m/rad].
         damping_law: ``"linear"`` (eq. 17) or ``"quadratic"`` (C¹: squared ratio).
@@ -101,6 +146,10 @@ class SolverOptions:
         ns_c0: maximum damping of the avoidance inverse [m/rad].
         ns_damping_law: damping law of the avoidance inverse (default C¹ ``"quadratic"``).
         max_joint_speed: uniform joint speed limit [rad/s] (``None``: none).
+        max_joint_acceleration: joint acceleration limits [rad/s²], one number for every
+            joint or one per joint, shape (nv,) (``None``: none). Bounds
+            :math:`|\dot q_k - \dot q_{k-1}| \le \ddot q_{max}\,\Delta t` given the previous
+            step's ``state``; tracking gives way before clearance (:func:`limit_acceleration`).
         use_velocity_limits: also respect the URDF velocity limits (not with ``"pinv"``,
             the unlimited reference; ``max_joint_speed`` applies to every method).
         joint_limit_margin: distance to a position limit [rad or m] below which a
@@ -109,6 +158,9 @@ class SolverOptions:
         joint_limit_gain: speed of that push at the limit [rad/s or m/s].
         safety_distance: hard minimum clearance [m]; below it avoidance takes priority
             over tracking (``None`` disables the safety-priority mode).
+        self_collision: add one avoidance row per self-collision pair within :math:`d_1`
+            (see :mod:`pinavoid.selfcollision`); ``None`` (default): on for robots with an
+            SRDF or more than 3 moving links.
         geometry: ``"capsule"`` or ``"mesh"`` for the narrow phase.
         rank_tol: singular values below ``rank_tol`` are treated as zero when forming
             :math:`P = I - J^+ J` and in the plain pseudo-inverse.
@@ -120,12 +172,15 @@ class SolverOptions:
     gain_a: float = 1.0
     gain_b: float = 1.0
     gain_mapping: str = "text"
-    gain_profile: str = "step"
+    gain_profile: str = "smooth"
     escape_speed: float = 0.05
     obstacle_feedforward: bool = True
+    feedforward_time_constant: float = 0.1
     formulation: str = "normal"
     nullspace_reference: str = "J1"
-    multi: str = "closest"
+    multi: str = "blend"
+    priority: str = "blend"
+    safety_band: float = 0.005
     sigma0: float = 0.04
     c0: float = 0.04
     damping_law: str = "linear"
@@ -133,10 +188,14 @@ class SolverOptions:
     ns_c0: float = 0.02
     ns_damping_law: str = "quadratic"
     max_joint_speed: float | None = None
+    max_joint_acceleration: float | tuple[float, ...] | None = field(
+        default=None, metadata={"toml": "vec"}
+    )
     use_velocity_limits: bool = True
     safety_distance: float | None = None
     joint_limit_margin: float | None = None
     joint_limit_gain: float = 0.5
+    self_collision: bool | None = field(default=None, metadata={"toml": "bool"})
     geometry: str = "capsule"
     rank_tol: float = 1e-10
 
@@ -147,7 +206,8 @@ class SolverOptions:
             "gain_profile": ("step", "smooth"),
             "formulation": ("normal", "point"),
             "nullspace_reference": ("J1", "pinv"),
-            "multi": ("closest", "all"),
+            "multi": ("blend", "closest", "all"),
+            "priority": ("blend", "switch"),
             "damping_law": ("linear", "quadratic"),
             "ns_damping_law": ("linear", "quadratic"),
             "geometry": ("capsule", "mesh"),
@@ -157,10 +217,13 @@ class SolverOptions:
                 raise InvalidInput(
                     f"options.{name}", f"expected one of {list(valid)}, got {getattr(self, name)!r}"
                 )
-        for name in ("d1", "d2", "sigma0", "ns_sigma0", "rank_tol"):
+        for name in ("d1", "d2", "sigma0", "ns_sigma0", "rank_tol", "safety_band"):
             positive(f"options.{name}", getattr(self, name))
         for name in ("gain_a", "gain_b", "escape_speed", "c0", "ns_c0"):
             positive(f"options.{name}", getattr(self, name), allow_zero=True)
+        positive(
+            "options.feedforward_time_constant", self.feedforward_time_constant, allow_zero=True
+        )
         if self.d2 >= self.d1:
             raise InvalidInput(
                 "options.d2",
@@ -168,6 +231,23 @@ class SolverOptions:
             )
         if self.max_joint_speed is not None:
             positive("options.max_joint_speed", self.max_joint_speed)
+        if self.max_joint_acceleration is not None:
+            acc = self.max_joint_acceleration
+            if isinstance(acc, bool):
+                raise InvalidInput(
+                    "options.max_joint_acceleration", f"expected numbers, got {acc!r}"
+                )
+            if isinstance(acc, (int, float)):
+                positive("options.max_joint_acceleration", acc)
+                object.__setattr__(self, "max_joint_acceleration", float(acc))
+            else:
+                vec = finite_vector("options.max_joint_acceleration", acc)
+                if vec.size == 0 or np.any(vec <= 0.0):
+                    raise InvalidInput(
+                        "options.max_joint_acceleration",
+                        f"expected positive numbers [rad/s^2], got {vec.tolist()}",
+                    )
+                object.__setattr__(self, "max_joint_acceleration", tuple(vec.tolist()))
         if self.joint_limit_margin is not None:
             positive("options.joint_limit_margin", self.joint_limit_margin)
         positive("options.joint_limit_gain", self.joint_limit_gain, allow_zero=True)
@@ -180,6 +260,11 @@ class SolverOptions:
                 raise InvalidInput(
                     f"options.{name}", f"expected true/false, got {getattr(self, name)!r}"
                 )
+        if self.self_collision is not None and not isinstance(self.self_collision, bool):
+            raise InvalidInput(
+                "options.self_collision",
+                f"expected true/false (or None: automatic), got {self.self_collision!r}",
+            )
 
     @property
     def avoids(self) -> bool:
@@ -197,8 +282,11 @@ class SolverOptions:
         return max(self.d1, self.d2)
 
     def to_dict(self) -> dict:
-        """Plain dict of every option."""
-        return asdict(self)
+        """Plain dict of every option (tuples as lists)."""
+        d = asdict(self)
+        if isinstance(d["max_joint_acceleration"], tuple):
+            d["max_joint_acceleration"] = list(d["max_joint_acceleration"])
+        return d
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "options") -> SolverOptions:
@@ -214,6 +302,24 @@ class SolverOptions:
         return replace(self, **changes)
 
 
+class SolverState(NamedTuple):
+    """The memory the continuous law carries from one step to the next.
+
+    Returned in ``StepDiagnostics.state``; pass it (with ``dq`` replaced by the velocity
+    actually executed, e.g. after position-limit clamping) to the next step.
+
+    Attributes:
+        t: time of the step [s].
+        dq: joint velocity of the step, shape (nv,) [rad/s].
+        obstacle_velocity: filtered obstacle velocities, shape (K, 3) [m/s]
+            (see :func:`filter_velocity`).
+    """
+
+    t: float
+    dq: np.ndarray
+    obstacle_velocity: np.ndarray
+
+
 class StepDiagnostics(NamedTuple):
     r"""What one solver step did.
 
@@ -222,13 +328,21 @@ class StepDiagnostics(NamedTuple):
         damping: DLS damping :math:`C^2` (eq. 17).
         gain_a: gain a of the closest pair (eq. 13).
         gain_b: gain b of the closest pair (eq. 13).
-        mode: one of :data:`MODES`.
+        mode: one of :data:`MODES` (``"safety"`` whenever the safety weight is > 0).
         clearance: distance of the closest pair within the activation distance [m]
             (``inf`` when none is in range).
         closest: that pair, or ``None``.
-        n_active: number of pairs contributing to the avoidance term.
+        n_active: number of rows contributing to the avoidance term (obstacle and self pairs).
         scale: factor (<= 1) applied to meet joint speed limits.
-        ns_sigma_min: smallest singular value of :math:`NP` (``nan`` when inactive).
+        ns_sigma_min: smallest singular value of :math:`WNP` (``nan`` when inactive).
+        self_clearance: smallest self-collision distance [m] (``nan`` when off).
+        nonfinite: a non-finite intermediate was replaced (the step fell back to a
+            finite velocity; cannot happen for finite input).
+        safety_weight: weight :math:`w \in [0, 1]` of the safety-first velocity
+            (:func:`priority_weight`; 0 or 1 with ``priority="switch"``).
+        accel_scale: fraction (<= 1) of the task part of the velocity change kept by the
+            acceleration limits (1: not limiting).
+        state: the :class:`SolverState` to pass to the next step.
     """
 
     sigma_min: float
@@ -241,6 +355,11 @@ class StepDiagnostics(NamedTuple):
     n_active: int
     scale: float
     ns_sigma_min: float
+    self_clearance: float = math.nan
+    nonfinite: bool = False
+    safety_weight: float = 0.0
+    accel_scale: float = 1.0
+    state: SolverState | None = None
 
 
 class StepResult(NamedTuple):
@@ -248,7 +367,7 @@ class StepResult(NamedTuple):
 
     Attributes:
         dq: joint velocity, shape (nv,) [rad/s].
-        diagnostics: a :class:`StepDiagnostics`.
+        diagnostics: a :class:`StepDiagnostics` (its ``state`` feeds the next step).
     """
 
     dq: np.ndarray
@@ -284,13 +403,27 @@ def damping(sigma_min: float, sigma0: float, c0: float, law: str = "linear") -> 
     return c0 * c0 * (ratio if law == "linear" else ratio * ratio)
 
 
-def _smoothstep(x: float) -> float:
+def smoothstep(x: float) -> float:
+    r"""C¹ ramp :math:`s(x) = 3x^2 - 2x^3` on :math:`[0, 1]`, 0 below and 1 above."""
     x = min(max(x, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
+_smoothstep = smoothstep
+
+
 def gains(distance: float, opts: SolverOptions) -> tuple[float, float]:
-    """Gains (a, b) at a clearance ``distance`` [m] (paper eq. 13, see :class:`SolverOptions`)."""
+    r"""Gains (a, b) at a clearance ``distance`` [m] (paper eq. 13, see :class:`SolverOptions`).
+
+    With :math:`(d_a, d_b) = (d_1, d_2)` (``gain_mapping="text"``, swapped for
+    ``"printed"``) and :math:`d_i = \min(d_a, d_b)`:
+
+    - ``"step"`` (eq. 13): :math:`a = A\,[d < d_a]`, :math:`b = B\,[d < d_b]`.
+    - ``"smooth"``: :math:`a = A\,s\big((d_a - d)/(d_a - d_i)\big)` and
+      :math:`b = B\,s(1 - d/d_b)` with :math:`s` the :func:`smoothstep`: both are
+      continuous with continuous slope, 0 at and beyond their threshold, :math:`a = A`
+      from :math:`d_i` inwards and :math:`b = B` from contact inwards.
+    """
     d_a, d_b = (opts.d1, opts.d2) if opts.gain_mapping == "text" else (opts.d2, opts.d1)
     if opts.gain_profile == "step":
         a = opts.gain_a if distance < d_a else 0.0
@@ -298,12 +431,65 @@ def gains(distance: float, opts: SolverOptions) -> tuple[float, float]:
         return a, b
     inner = min(d_a, d_b)
     a = (
-        opts.gain_a * _smoothstep((d_a - distance) / max(d_a - inner, 1e-12))
+        opts.gain_a * smoothstep((d_a - distance) / max(d_a - inner, 1e-12))
         if d_a > inner
-        else (opts.gain_a * _smoothstep((d_a - distance) / d_a))
+        else (opts.gain_a * smoothstep((d_a - distance) / d_a))
     )
-    b = opts.gain_b * _smoothstep((d_b - distance) / d_b)
+    b = opts.gain_b * smoothstep((d_b - distance) / d_b)
     return a, b
+
+
+def priority_weight(clearance: float, safety_distance: float | None, band: float) -> float:
+    r"""Weight :math:`w \in [0, 1]` of the safety-first velocity (``priority="blend"``).
+
+    .. math::
+
+        w = s\!\left(\frac{d_s + \beta - d}{\beta}\right), \qquad
+        \dot q = (1 - w)\,\dot q_{ns} + w\,\dot q_{safe},
+
+    with :math:`d_s` the safety distance, :math:`\beta` the band [m] and :math:`s` the
+    :func:`smoothstep`: 0 at and above :math:`d_s + \beta` (tracking first), 1 at and
+    below :math:`d_s` (avoidance first), C¹ in between. There is no threshold at which
+    the velocity jumps, so a clearance that hovers near the safety distance cannot make
+    the step flip between two velocities.
+
+    Args:
+        clearance: smallest distance [m].
+        safety_distance: :math:`d_s` [m], or ``None`` (returns 0).
+        band: :math:`\beta` > 0 [m].
+    """
+    if safety_distance is None:
+        return 0.0
+    return smoothstep((safety_distance + band - clearance) / band)
+
+
+def filter_velocity(
+    previous: np.ndarray | None, sensed: np.ndarray, dt: float, tau: float
+) -> np.ndarray:
+    r"""First-order low-pass filter of sensed obstacle velocities, shape (K, 3) [m/s].
+
+    .. math::
+
+        \hat v_k = \hat v_{k-1} + \frac{\Delta t}{\tau + \Delta t}\,(v_k - \hat v_{k-1}),
+
+    the backward-Euler discretisation of :math:`\tau \dot{\hat v} = v - \hat v`. A step
+    :math:`\Delta v` in the sensed velocity (an obstacle that stops dead or starts
+    abruptly) changes :math:`\hat v` by at most :math:`\Delta v\,\Delta t/(\tau + \Delta t)`
+    per step, so the feed-forward it drives changes at a bounded rate
+    (:math:`\lesssim \Delta v/\tau` [m/s²]) instead of jumping.
+
+    Args:
+        previous: :math:`\hat v_{k-1}`, shape (K, 3), or ``None`` (no history: returns
+            ``sensed``).
+        sensed: :math:`v_k`, shape (K, 3) [m/s].
+        dt: time since the previous sample [s] (<= 0: no update).
+        tau: :math:`\tau` >= 0 [s]; 0 returns ``sensed`` unfiltered.
+    """
+    if previous is None or tau <= 0.0 or previous.shape != sensed.shape:
+        return sensed
+    if dt <= 0.0:
+        return previous
+    return previous + (dt / (tau + dt)) * (sensed - previous)
 
 
 def damped_inverse_apply(
@@ -348,6 +534,81 @@ def damped_inverse_apply(
     return Vt.T @ (factors * (U.T @ e)), float(S[-1]) if len(S) else 0.0
 
 
+def damped_row_projector(M: np.ndarray, sigma0: float, c0: float, law: str = "quadratic"):
+    r"""Damped projector onto the row space of ``M``, shape (n, n).
+
+    .. math::
+
+        \Pi_\lambda = M^\dagger_\lambda M = \sum_i \frac{\sigma_i^2}{\sigma_i^2 +
+        \lambda(\sigma_i)^2}\, v_i v_i^\top ,
+
+    the orthogonal projector :math:`M^+ M` where the singular values are large, fading
+    continuously to 0 on directions whose singular value vanishes (so a row that enters
+    with a weight near 0 adds nothing, instead of a whole direction at once).
+    :math:`I - \Pi_\lambda` is the matching damped null-space projector.
+
+    Args:
+        M: shape (k, n).
+        sigma0: damping threshold.
+        c0: maximum damping.
+        law: damping law (see :func:`damping`).
+    """
+    _, S, Vt = np.linalg.svd(M, full_matrices=False)
+    f = np.array(
+        [s * s / (s * s + damping(s, sigma0, c0, law)) if s > 0.0 else 0.0 for s in S.tolist()]
+    )
+    return (Vt.T * f) @ Vt
+
+
+def limit_acceleration(
+    dq: np.ndarray,
+    dq_prev: np.ndarray,
+    max_delta: np.ndarray,
+    keep: np.ndarray | None = None,
+) -> tuple[np.ndarray, float, float]:
+    r"""Bound the change of joint velocity per step, keeping the avoidance part first.
+
+    The desired change :math:`u = \dot q - \dot q_{prev}` is split into
+    :math:`u_a = \Pi u` (the part that changes the avoidance rows' speeds; :math:`\Pi`
+    their damped row projector, :func:`damped_row_projector`) and :math:`u_t = u - u_a`
+    (which leaves those speeds unchanged). The result is
+
+    .. math::
+
+        \dot q_{prev} + s_a u_a + s_t u_t, \qquad
+        s_a = \max\{s \in [0,1] : |s\,u_a| \le \delta\},\quad
+        s_t = \max\{s \in [0,1] : |s_a u_a + s\,u_t| \le \delta\},
+
+    (component-wise, :math:`\delta = \ddot q_{max}\Delta t`): tracking gives way before
+    clearance, and the avoidance change is scaled only when it alone exceeds the limits.
+    Both factors are continuous in the inputs and the result keeps the direction of each
+    part.
+
+    Args:
+        dq: desired joint velocity, shape (nv,) [rad/s].
+        dq_prev: previous joint velocity, shape (nv,) [rad/s].
+        max_delta: :math:`\delta` > 0, shape (nv,) [rad/s].
+        keep: :math:`\Pi`, shape (nv, nv), or ``None`` (no avoidance rows: one uniform
+            scale of the whole change).
+
+    Returns:
+        ``(dq_limited, s_a, s_t)``.
+    """
+    u = dq - dq_prev
+    if np.all(np.abs(u) <= max_delta):
+        return dq, 1.0, 1.0
+    u_a = keep @ u if keep is not None else np.zeros_like(u)
+    u_t = u - u_a
+    big = np.abs(u_a) > 0.0
+    s_a = min(1.0, float(np.min(max_delta[big] / np.abs(u_a[big])))) if big.any() else 1.0
+    base = s_a * u_a
+    s_t = 1.0
+    for j in np.flatnonzero(u_t).tolist():
+        bound = (max_delta[j] - base[j]) if u_t[j] > 0 else (-max_delta[j] - base[j])
+        s_t = min(s_t, max(bound / u_t[j], 0.0))
+    return dq_prev + base + s_t * u_t, s_a, s_t
+
+
 def _point_jacobian(J6: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Linear Jacobian of a point at offset r from a frame, from its LWA 6-D Jacobian."""
     Jv, Jw = J6[:3], J6[3:]
@@ -364,6 +625,14 @@ def _point_jacobian(J6: np.ndarray, r: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- solver
 
 
+class _Rows(NamedTuple):
+    """Avoidance rows of one step (obstacle pairs, then self pairs)."""
+
+    N: np.ndarray  # (k, nv) normal rows (k, nv); "point" formulation: point rows
+    target: np.ndarray  # (k,) target speeds v* [m/s]
+    a: np.ndarray  # (k,) gain a of each row
+
+
 class AvoidanceSolver:
     """Obstacle- and singularity-avoiding redundancy resolution for one robot and task.
 
@@ -373,6 +642,10 @@ class AvoidanceSolver:
             ``"pose"`` (6-D twist of the end-effector frame: linear velocity of its origin
             and angular velocity, both in world axes).
         options: a :class:`SolverOptions` (defaults if omitted).
+
+    Raises:
+        InvalidInput: unknown task, options of the wrong type, acceleration limits of the
+            wrong length, or ``self_collision=True`` without self-collision pairs support.
     """
 
     def __init__(self, robot: Robot, task: str = "position", options: SolverOptions | None = None):
@@ -386,21 +659,57 @@ class AvoidanceSolver:
             raise InvalidInput(
                 "options", f"expected SolverOptions, got {type(self.options).__name__}"
             )
+        o = self.options
         self.model = robot.model
         self.data = robot.model.createData()
-        self.screen = DistanceScreen(robot, self.options.geometry)
+        self.screen = DistanceScreen(robot, o.geometry)
         nv = robot.nv
         self._eye = np.eye(nv)
         limits = np.full(nv, np.inf)
         # the plain pseudo-inverse (the paper's "before" runs) ignores the URDF limits; an
         # explicit max_joint_speed applies to every method
-        if self.options.use_velocity_limits and self.options.method != "pinv":
+        if o.use_velocity_limits and o.method != "pinv":
             limits = np.minimum(limits, robot.velocity_limits)
-        if self.options.max_joint_speed is not None:
-            limits = np.minimum(limits, self.options.max_joint_speed)
+        if o.max_joint_speed is not None:
+            limits = np.minimum(limits, o.max_joint_speed)
         self.velocity_limits = limits
         self._has_limits = bool(np.any(np.isfinite(limits)))
         self._q_lo, self._q_hi = robot.position_limits
+        acc = o.max_joint_acceleration
+        if acc is None:
+            self.acceleration_limits = None
+        else:
+            vec = np.full(nv, float(acc)) if isinstance(acc, float) else np.array(acc, float)
+            if vec.shape != (nv,):
+                raise InvalidInput(
+                    "options.max_joint_acceleration",
+                    f"expected one number or {nv} (one per joint), got {vec.size}",
+                )
+            self.acceleration_limits = vec
+        self.self_screen = self._make_self_screen()
+
+    def _make_self_screen(self):
+        """The self-collision screen, or ``None`` when self-collision avoidance is off."""
+        o = self.options
+        if not o.avoids or o.self_collision is False:
+            return None
+        try:
+            from .selfcollision import SelfCollisionScreen, self_collision_default
+        except ImportError as exc:  # pragma: no cover - the module ships with pinavoid
+            if o.self_collision:
+                raise InvalidInput(
+                    "options.self_collision", f"self-collision support unavailable ({exc})"
+                ) from exc
+            return None
+        if o.self_collision is None and not self_collision_default(self.robot):
+            return None
+        screen = SelfCollisionScreen(self.robot)
+        return screen if screen.n_pairs else None
+
+    @property
+    def self_collision(self) -> bool:
+        """True when self-collision rows are added (there are pairs to check)."""
+        return self.self_screen is not None
 
     @property
     def task_dim(self) -> int:
@@ -436,6 +745,7 @@ class AvoidanceSolver:
         xdot,
         obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None = None,
         t: float = 0.0,
+        state: SolverState | None = None,
     ) -> StepResult:
         """One step: joint velocity for the commanded task velocity.
 
@@ -444,6 +754,9 @@ class AvoidanceSolver:
             xdot: commanded task velocity, shape (m,) [m/s] (and [rad/s] for pose).
             obstacles: obstacles (list, one, or an :class:`ObstacleSet` to avoid repacking).
             t: time [s] (places moving obstacles).
+            state: the previous step's ``diagnostics.state`` (with ``dq`` the velocity
+                executed), or ``None`` (no history: no acceleration limit, unfiltered
+                obstacle velocity).
 
         Returns:
             A :class:`StepResult`; ``dq`` is always finite.
@@ -452,7 +765,13 @@ class AvoidanceSolver:
         xdot = finite_vector("xdot", xdot, self.task_dim)
         t = finite_float("t", t)
         obs = as_obstacle_set(obstacles)
-        return self._step(q, xdot, obs, t)
+        if state is not None:
+            if not isinstance(state, SolverState):
+                raise InvalidInput(
+                    "state", f"expected a SolverState or None, got {type(state).__name__}"
+                )
+            finite_vector("state.dq", state.dq, self.robot.nv)
+        return self._step(q, xdot, obs, t, state)
 
     def normal_row(self, pair: PairDistance) -> np.ndarray:
         r"""The avoidance row :math:`n^\top J_S` of ``pair``, shape (nv,).
@@ -475,7 +794,77 @@ class AvoidanceSolver:
         w = np.array([n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0])
         return w @ Jj
 
-    def _step(self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float) -> StepResult:
+    def _obstacle_velocities(self, obs: ObstacleSet, t: float, state) -> np.ndarray | None:
+        """Filtered obstacle velocities (K, 3), or ``None`` to use each pair's sensed one."""
+        tau = self.options.feedforward_time_constant
+        if tau <= 0.0 or len(obs) == 0:
+            return None
+        sensed = np.asarray(obs.velocities(t), dtype=float)
+        if state is None:
+            return sensed
+        prev = np.asarray(state.obstacle_velocity, dtype=float)
+        return filter_velocity(prev, sensed, t - float(state.t), tau)
+
+    def _pair_rows(self, pairs, vel) -> _Rows:
+        """Rows, target speeds and gains of the obstacle pairs with a > 0."""
+        o = self.options
+        rows, targets, weights = [], [], []
+        for p in pairs:
+            a, b = gains(p.distance, o)
+            if a <= 0.0:
+                continue
+            speed = b * o.escape_speed
+            if o.obstacle_feedforward:
+                v = p.obstacle_velocity if vel is None else vel[p.obstacle_index]
+                speed += max(float(v @ p.normal), 0.0)
+            if o.formulation == "normal":
+                rows.append(self.normal_row(p))
+                targets.append(speed)
+                weights.append(a)
+            else:
+                sel = [0, 1] if self.task == "planar" else [0, 1, 2]
+                Jp = self.point_jacobian(p)[sel]
+                rows.extend(Jp)
+                targets.extend((speed * p.normal[sel]).tolist())
+                weights.extend([a] * len(sel))
+        return _Rows(rows, targets, weights)
+
+    def _self_rows(self, rows: _Rows) -> float:
+        """Append the self-collision rows (escape profile, no feed-forward); the self clearance."""
+        if self.self_screen is None:
+            return math.nan
+        from .selfcollision import relative_normal_row
+
+        o = self.options
+        pairs = self.self_screen.compute(self.data, o.activation_distance)
+        if pairs:
+            clearance = pairs[0].distance
+        else:
+            closest = self.self_screen.closest(self.data)
+            clearance = closest.distance if closest is not None else math.inf
+        for p in pairs:
+            a, b = gains(p.distance, o)
+            if a <= 0.0:
+                continue
+            row = relative_normal_row(self.model, self.data, p)
+            if o.formulation == "normal":
+                rows.N.append(row)
+                rows.target.append(b * o.escape_speed)
+                rows.a.append(a)
+            else:  # one row per pair also in the point formulation (a relative speed)
+                rows.N.append(row)
+                rows.target.append(b * o.escape_speed)
+                rows.a.append(a)
+        return clearance
+
+    def _step(
+        self,
+        q: np.ndarray,
+        xdot: np.ndarray,
+        obs: ObstacleSet,
+        t: float,
+        state: SolverState | None = None,
+    ) -> StepResult:
         o = self.options
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
@@ -505,12 +894,15 @@ class AvoidanceSolver:
             if v_lim.any():
                 Vr = Vt[:rank]
                 dq_task = dq_task + (v_lim - Vr.T @ (Vr @ v_lim))
+        ctx = _Ctx(t, state, None, math.nan, None)
 
         if o.method == "pinv" or o.method == "dls":
             mode = "plain" if o.method == "pinv" else "tracking"
-            return self._result(dq_task, sigma_min, c2, 0.0, 0.0, mode, math.inf, None, 0)
+            return self._result(dq_task, sigma_min, c2, 0.0, 0.0, mode, math.inf, None, 0, ctx)
 
-        # -------- obstacle avoidance in the null space of the task
+        # -------- obstacle (and self-collision) avoidance in the null space of the task
+        vel = self._obstacle_velocities(obs, t, state)
+        ctx = ctx._replace(obstacle_velocity=vel)
         if o.multi == "closest":
             closest = self.screen.closest_within(data, obs, t, o.activation_distance)
             pairs = () if closest is None else (closest,)
@@ -518,36 +910,106 @@ class AvoidanceSolver:
             pairs = self.screen.compute(data, obs, t, o.activation_distance).pairs
             closest = pairs[0] if pairs else None
         clearance = closest.distance if closest is not None else math.inf
-        if closest is None:
-            return self._result(dq_task, sigma_min, c2, 0.0, 0.0, "tracking", clearance, None, 0)
-        a0, b0 = gains(clearance, o)
-        rows, targets, weights = [], [], []
-        for p in pairs:  # one pair for multi="closest", every pair in range for "all"
-            a, b = gains(p.distance, o)
-            if a <= 0.0:
-                continue
-            speed = b * o.escape_speed
-            if o.obstacle_feedforward:
-                speed += max(float(p.obstacle_velocity @ p.normal), 0.0)
-            if o.formulation == "normal":
-                rows.append(self.normal_row(p))
-                targets.append(speed)
-                weights.append(a)
+        rows = self._pair_rows(pairs, vel)
+        self_clear = self._self_rows(rows)
+        ctx = ctx._replace(self_clearance=self_clear)
+        a0, b0 = gains(clearance, o) if closest is not None else (0.0, 0.0)
+        if not rows.N:
+            return self._result(
+                dq_task, sigma_min, c2, a0, b0, "tracking", clearance, closest, 0, ctx
+            )
+        N = np.array(rows.N)
+        target = np.array(rows.target)
+        weights = rows.a
+        # the clearance that decides the priority: obstacle and self pairs alike
+        d_min = clearance if math.isnan(self_clear) else min(clearance, self_clear)
+        if o.multi != "blend":
+            return self._legacy(
+                J,
+                xdot,
+                N,
+                target,
+                weights,
+                Vt,
+                rank,
+                finv,
+                utx,
+                dq_task,
+                sigma_min,
+                c2,
+                a0,
+                b0,
+                clearance,
+                closest,
+                d_min,
+                ctx,
+            )
+        # ---- the continuous law: every row weighted by sqrt(a_i / A), demand a_i e_i
+        A = o.gain_a if o.gain_a > 0.0 else 1.0
+        a = np.array(weights)
+        sw = np.sqrt(a / A)
+        Vr = Vt[:rank]
+        P = self._eye - Vr.T @ Vr
+        ref = N @ dq_task if o.nullspace_reference == "J1" else N @ (Vt.T @ (finv * utx))
+        demand = a * (target - ref)  # a_i e_i: the change of row speed asked for
+        Nw = N * sw[:, None]
+        h, ns_sigma = damped_inverse_apply(
+            Nw @ P, sw * demand, o.ns_sigma0, o.ns_c0, o.ns_damping_law
+        )
+        dq = dq_task + P @ h
+        w = 0.0
+        if o.safety_distance is not None:
+            band = min(o.safety_band, o.d1 - o.safety_distance)
+            if o.priority == "blend":
+                w = priority_weight(d_min, o.safety_distance, band)
             else:
-                sel = [0, 1] if self.task == "planar" else [0, 1, 2]
-                Jp = self.point_jacobian(p)[sel]
-                rows.extend(Jp)
-                targets.extend((speed * p.normal[sel]).tolist())
-                weights.extend([a] * len(sel))
-        if not rows:
-            return self._result(dq_task, sigma_min, c2, a0, b0, "tracking", clearance, closest, 0)
-        N = np.array(rows)
-        target = np.array(targets)
-        safety = o.safety_distance is not None and clearance < o.safety_distance
-        if safety:
+                w = 1.0 if d_min < o.safety_distance else 0.0
+            if w > 0.0:
+                dq_safe = self._safety_blend_step(J, xdot, Nw, sw * (ref + demand), c2)
+                dq = (1.0 - w) * dq + w * dq_safe
+        ctx = ctx._replace(safety_weight=w, keep_rows=Nw)
+        mode = "safety" if w > 0.0 else "avoiding"
+        return self._result(
+            dq, sigma_min, c2, a0, b0, mode, clearance, closest, len(weights), ctx, ns_sigma
+        )
+
+    def _legacy(
+        self,
+        J,
+        xdot,
+        N,
+        target,
+        weights,
+        Vt,
+        rank,
+        finv,
+        utx,
+        dq_task,
+        sigma_min,
+        c2,
+        a0,
+        b0,
+        clearance,
+        closest,
+        d_min,
+        ctx,
+    ) -> StepResult:
+        """``multi="closest"`` / ``"all"``: the paper's combination (bit for bit)."""
+        o = self.options
+        w = 0.0
+        if o.safety_distance is not None:
+            band = min(o.safety_band, o.d1 - o.safety_distance)
+            if o.priority == "switch":
+                w = 1.0 if d_min < o.safety_distance else 0.0
+            else:
+                w = priority_weight(d_min, o.safety_distance, band)
+        a_max = max(weights)
+        sw = np.sqrt(np.array(weights) / a_max)
+        ctx = ctx._replace(safety_weight=w, keep_rows=N * sw[:, None])
+        if w >= 1.0:
             dq = self._safety_step(J, xdot, N, target, c2)
             return self._result(
-                dq, sigma_min, c2, a0, b0, "safety", clearance, closest, len(weights)
+                dq, sigma_min, c2, a0, b0, "safety", clearance, closest, len(weights), ctx
             )
         # null-space projector of the task: P = I - V_r V_r^T
         Vr = Vt[:rank]
@@ -557,35 +1019,71 @@ class AvoidanceSolver:
         else:
             ref = N @ (Vt.T @ (finv * utx))
         # rows weighted by sqrt(a_i / a_max); all weights equal (one pair) leaves them as is
-        a_max = max(weights)
         M = N @ P
         e = target - ref
         if min(weights) < a_max:
-            sw = np.sqrt(np.array(weights) / a_max)
             M *= sw[:, None]
             e *= sw
         h, ns_sigma = damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
         dq = dq_task + a_max * (P @ h)
+        if w > 0.0:
+            dq = (1.0 - w) * dq + w * self._safety_step(J, xdot, N, target, c2)
+        mode = "safety" if w > 0.0 else "avoiding"
         return self._result(
-            dq, sigma_min, c2, a0, b0, "avoiding", clearance, closest, len(weights), ns_sigma
+            dq, sigma_min, c2, a0, b0, mode, clearance, closest, len(weights), ctx, ns_sigma
         )
 
     def _result(
-        self, dq, sigma_min, c2, a, b, mode, clearance, closest, n_active, ns_sigma=math.nan
+        self, dq, sigma_min, c2, a, b, mode, clearance, closest, n_active, ctx, ns_sigma=math.nan
     ) -> StepResult:
-        """Apply the joint speed limits and package the step's diagnostics."""
+        """Apply the speed and acceleration limits, package the diagnostics and the state."""
+        nonfinite = not np.isfinite(dq).all()
+        if nonfinite:
+            dq = np.zeros_like(dq)  # cannot happen for finite input; never return NaN
         dq, scale = self._limit(dq)
+        s_t = 1.0
+        st = ctx.state
+        if self.acceleration_limits is not None and st is not None:
+            dt = ctx.t - float(st.t)
+            if dt > 0.0:
+                prev = np.asarray(st.dq, dtype=float)
+                keep = None
+                if ctx.keep_rows is not None:
+                    o = self.options
+                    keep = damped_row_projector(
+                        ctx.keep_rows, o.ns_sigma0, o.ns_c0, o.ns_damping_law
+                    )
+                dq, _, s_t = limit_acceleration(dq, prev, self.acceleration_limits * dt, keep)
+                if self._has_limits:
+                    # clipping towards the previous (feasible) velocity keeps both limits
+                    dq = np.clip(dq, -self.velocity_limits, self.velocity_limits)
+        vel = ctx.obstacle_velocity
+        state = SolverState(ctx.t, dq, vel if vel is not None else np.zeros((0, 3)))
         return StepResult(
             dq,
             StepDiagnostics(
-                sigma_min, c2, a, b, mode, clearance, closest, n_active, scale, ns_sigma
+                sigma_min,
+                c2,
+                a,
+                b,
+                mode,
+                clearance,
+                closest,
+                n_active,
+                scale,
+                ns_sigma,
+                ctx.self_clearance,
+                nonfinite,
+                ctx.safety_weight,
+                s_t,
+                state,
             ),
         )
 
     def _safety_step(
         self, J: np.ndarray, xdot: np.ndarray, N: np.ndarray, target: np.ndarray, c2: float
     ):
-        """Avoidance first, task in the null space of the avoidance rows."""
+        """Avoidance first, task in the null space of the avoidance rows (hard rank)."""
         o = self.options
         dq_avoid, _ = damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
         _, S, Vt = np.linalg.svd(N, full_matrices=True)
@@ -597,12 +1095,45 @@ class AvoidanceSolver:
         )
         return dq_avoid + P_N @ dq_task
 
+    def _safety_blend_step(
+        self, J: np.ndarray, xdot: np.ndarray, Nw: np.ndarray, demand: np.ndarray, c2: float
+    ):
+        r"""Avoidance first with continuous weights (the ``multi="blend"`` safety velocity).
+
+        .. math::
+
+            \dot q_a = (WN)^\dagger_\lambda\, W r^*, \qquad
+            \dot q_{safe} = \dot q_a + P_\lambda [J P_\lambda]^\dagger_{C}(\dot x - J \dot q_a),
+            \qquad P_\lambda = I - \Pi_\lambda(WN),
+
+        with :math:`r^*_i = N_i J_1\dot x + a_i e_i` the row speeds the null-space term
+        asks for and :math:`\Pi_\lambda` the damped row projector
+        (:func:`damped_row_projector`): a row whose weight tends to 0 fades out instead of
+        removing a whole direction from the task at once.
+        """
+        o = self.options
+        dq_avoid, _ = damped_inverse_apply(Nw, demand, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
+        P_N = self._eye - damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law)
+        dq_task, _ = damped_inverse_apply(
+            J @ P_N, xdot - J @ dq_avoid, o.sigma0, o.c0, o.damping_law
+        )
+        return dq_avoid + P_N @ dq_task
+
     def _limit(self, dq: np.ndarray) -> tuple[np.ndarray, float]:
-        if not np.isfinite(dq).all():
-            dq = np.zeros_like(dq)  # cannot happen for finite input; never return NaN
         if not self._has_limits:
             return dq, 1.0
         ratio = float((np.abs(dq) / self.velocity_limits).max())
         if ratio > 1.0:
             return dq / ratio, 1.0 / ratio
         return dq, 1.0
+
+
+class _Ctx(NamedTuple):
+    """Per-step values carried to :meth:`AvoidanceSolver._result`."""
+
+    t: float
+    state: SolverState | None
+    obstacle_velocity: np.ndarray | None
+    self_clearance: float
+    keep_rows: np.ndarray | None
+    safety_weight: float = 0.0

@@ -11,19 +11,22 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import OutputError, RunFileError
+from . import bounds
+from ._io import write_file
+from .errors import PinavoidError, RunFileError
 
 __all__ = [
     "FORMAT",
     "MODE_NAMES",
+    "OPTIONAL_SERIES",
     "SERIES",
     "Trajectory",
     "atomic_write_bytes",
@@ -56,37 +59,27 @@ SERIES: dict[str, str] = {
 }
 
 
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise OutputError(str(path), exc.strerror or str(exc)) from exc
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise OutputError(str(path), exc.strerror or str(exc)) from exc
-        raise
+def _atomic_write(path: Path, write, root: str | os.PathLike | None = None) -> Path:
+    """Every file goes through :func:`pinavoid._io.write_file` (see there)."""
+    return write_file(path, write, root)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: complete file or none, never a partial one."""
-    _atomic_write(Path(path), lambda fh: fh.write(data))
+def atomic_write_bytes(
+    path: str | os.PathLike, data: bytes, root: str | os.PathLike | None = None
+) -> Path:
+    """Write ``data`` to ``path`` atomically: complete file or none, never a partial one.
+
+    Refuses to replace anything that is not a regular file; with ``root``, refuses a
+    target whose folder resolves outside ``root`` (:func:`pinavoid._io.write_file`).
+    """
+    return _atomic_write(Path(path), lambda fh: fh.write(data), root)
 
 
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(
+    path: str | os.PathLike, text: str, root: str | os.PathLike | None = None
+) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (as :func:`atomic_write_bytes`)."""
+    return atomic_write_bytes(path, text.encode("utf-8"), root)
 
 
 def _json_default(o: Any):
@@ -165,11 +158,22 @@ class Trajectory:
             package_dirs=spec.get("package_dirs"),
             capsules=spec.get("capsules"),
             locked_joints=spec.get("locked_joints"),
+            base=spec.get("base", "fixed"),
+            base_placement=spec.get("base_placement"),
+            srdf=spec.get("srdf"),
         )
 
     # ------------------------------------------------------------------ io
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the run to ``path`` (``.npz``) atomically; returns the path."""
+    def save(self, path: str | os.PathLike, root: str | os.PathLike | None = None) -> Path:
+        """Write the run to ``path`` (``.npz``) atomically; returns the path.
+
+        Args:
+            path: the target file.
+            root: when given, the target's folder must resolve inside it.
+
+        Raises:
+            OutputError: the target cannot be written or may not be replaced.
+        """
         path = Path(path)
         meta = dict(self.meta, format=FORMAT)
         arrays = {k: np.asarray(v) for k, v in self.series.items()}
@@ -178,53 +182,204 @@ class Trajectory:
         def write(fh):
             np.savez_compressed(fh, **arrays)
 
-        _atomic_write(path, write)
-        return path
+        return _atomic_write(path, write, root)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Trajectory:
-        """Read a run written by :meth:`save`.
+        """Read a run written by :meth:`save`, checking it before anything is decompressed.
+
+        In order: the file is a zip archive of at most :data:`MAX_MEMBERS` ``.npy``
+        members with distinct names; the sum of their uncompressed sizes, read from the
+        zip directory, is within :attr:`pinavoid.bounds.Limits.max_record_bytes`; every
+        member's ``.npy`` header is read (a few hundred bytes) and must describe a
+        numeric array (the meta entry: a string) whose byte count matches the member's
+        size; only then are the arrays read. ``meta`` must be a JSON object of the
+        expected format, whose robot spec and obstacles rebuild; every series of
+        :data:`SERIES` must be present with its documented shape and the same number of
+        samples ``N``, ``t`` finite and increasing, ``mode`` a valid mode index; other
+        arrays (:data:`OPTIONAL_SERIES`, or any) are kept when they have ``N`` samples.
 
         Raises:
-            RunFileError: missing, truncated, not an npz, not a pinavoid run, or incomplete.
+            RunFileError: missing, truncated, corrupted, not an npz, not a pinavoid run,
+                incomplete or inconsistent.
+            ResourceLimitError: its arrays would take more memory than the limit.
         """
         path = Path(path)
+        label = str(path)
         if not path.is_file():
-            raise RunFileError(str(path), "no such file")
+            raise RunFileError(label, "not a regular file" if path.exists() else "no such file")
         try:
             is_zip = zipfile.is_zipfile(path)
         except OSError as exc:
-            raise RunFileError(str(path), f"cannot be read ({exc.strerror or exc})") from exc
+            raise RunFileError(label, f"cannot be read ({exc.strerror or exc})") from exc
         if not is_zip:
-            raise RunFileError(str(path), "not a readable .npz run (not a zip archive)")
+            raise RunFileError(label, "not a readable .npz run (not a zip archive)")
         try:
-            with np.load(path, allow_pickle=False) as npz:
-                files = set(npz.files)
-                if "meta" not in files:
-                    raise RunFileError(str(path), "not a pinavoid run (no 'meta' entry)")
-                meta = json.loads(str(npz["meta"]))
-                if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-                    got = meta.get("format") if isinstance(meta, dict) else None
-                    raise RunFileError(str(path), f"format is {got!r}, expected {FORMAT!r}")
-                missing = [k for k in SERIES if k not in files]
-                if missing:
-                    raise RunFileError(str(path), f"incomplete: missing series {missing}")
-                series = {k: np.array(npz[k]) for k in SERIES}
-        except RunFileError:
+            with zipfile.ZipFile(path) as zf:
+                arrays = _read_members(zf, label)
+        except PinavoidError:
             raise
-        except (
-            OSError,
-            ValueError,
-            zipfile.BadZipFile,
-            EOFError,
-            KeyError,
-            json.JSONDecodeError,
-        ) as exc:
+        except Exception as exc:  # zlib.error, BadZipFile, CRC, EOF, ...
             raise RunFileError(
-                str(path), f"not a readable .npz run ({type(exc).__name__}: {exc})"
+                label, f"not a readable .npz run ({type(exc).__name__}: {exc})"
             ) from exc
-        n = len(series["t"])
-        bad = [k for k, v in series.items() if len(v) != n]
-        if bad:
-            raise RunFileError(str(path), f"series {bad} do not have {n} samples like 't'")
+        meta = _check_meta(label, arrays.pop("meta", None))
+        series = _check_series(label, arrays, meta)
         return cls(series, meta)
+
+
+#: Most members a run file may have (the series, the optional ones and ``meta``).
+MAX_MEMBERS = 64
+
+#: Series a run may record besides :data:`SERIES` (loaded when present).
+OPTIONAL_SERIES: dict[str, str] = {
+    "ddq": "joint acceleration (dq_i - dq_{i-1}) / dt, shape (N, nv) [rad/s^2]",
+    "self_clearance": "minimum link-link distance, shape (N,) [m] (inf: none checked)",
+    "nonfinite": "the solver met a non-finite intermediate value at this step, shape (N,) bool",
+}
+
+_VECTOR3 = ("ee", "ee_ref", "point_s", "point_obstacle")
+_SCALAR = ("t", "clearance", "link_index", "obstacle_index", "sigma_min", "damping")
+_SCALAR += ("gain_a", "gain_b", "mode")
+
+
+def _read_header(fh, label: str, name: str) -> tuple[tuple[int, ...], np.dtype, int]:
+    """Read one ``.npy`` header: (shape, dtype, header bytes)."""
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, _fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif version == (2, 0):
+            shape, _fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            raise RunFileError(label, f"member {name!r}: unsupported .npy version {version}")
+    except (RunFileError, zipfile.BadZipFile, zlib.error, EOFError):
+        raise  # a corrupted archive, reported as such by the caller
+    except Exception as exc:
+        raise RunFileError(label, f"member {name!r}: not a .npy array ({exc})") from exc
+    if any(int(d) < 0 for d in shape):
+        raise RunFileError(label, f"member {name!r}: negative dimension in shape {shape}")
+    return tuple(int(d) for d in shape), np.dtype(dtype), fh.tell()
+
+
+def _read_members(zf: zipfile.ZipFile, label: str) -> dict[str, np.ndarray]:
+    infos = zf.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise RunFileError(label, f"{len(infos)} members, more than a run has ({MAX_MEMBERS})")
+    names = [i.filename for i in infos]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise RunFileError(label, f"members {dup} appear more than once")
+    bad = [n for n in names if not n.endswith(".npy") or "/" in n or n.startswith(".")]
+    if bad:
+        raise RunFileError(label, f"members {bad[:5]} are not arrays of a run")
+    total = sum(int(i.file_size) for i in infos)
+    bounds.check(
+        f"run file {label}",
+        total,
+        "max_record_bytes",
+        "bytes",
+        f"uncompressed size of its {len(infos)} arrays, from the zip directory",
+    )
+    out: dict[str, np.ndarray] = {}
+    for info in infos:
+        name = info.filename[: -len(".npy")]
+        with zf.open(info) as fh:
+            shape, dtype, head = _read_header(fh, label, name)
+            if dtype.hasobject or dtype.kind not in ("b", "i", "u", "f", "U"):
+                raise RunFileError(label, f"member {name!r}: dtype {dtype} is not a run array")
+            if name == "meta" and (dtype.kind != "U" or shape != ()):
+                raise RunFileError(label, "meta is not a string")
+            if name != "meta" and dtype.kind == "U":
+                raise RunFileError(label, f"member {name!r}: text where numbers are expected")
+            nbytes = math.prod(shape) * dtype.itemsize
+            if nbytes != info.file_size - head:
+                raise RunFileError(
+                    label,
+                    f"member {name!r}: its header claims shape {shape} ({nbytes} bytes) "
+                    f"but it holds {info.file_size - head} bytes",
+                )
+        with zf.open(info) as fh:
+            out[name] = np.lib.format.read_array(fh, allow_pickle=False)
+    return out
+
+
+def _check_meta(label: str, raw: np.ndarray | None) -> dict:
+    if raw is None:
+        raise RunFileError(label, "not a pinavoid run (no 'meta' entry)")
+    try:
+        meta = json.loads(str(raw))
+    except (ValueError, RecursionError) as exc:
+        raise RunFileError(label, f"meta is not JSON ({type(exc).__name__})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise RunFileError(label, f"format is {got!r}, expected {FORMAT!r}")
+    spec = meta.get("robot")
+    if spec is not None:
+        if not isinstance(spec, dict) or not isinstance(spec.get("source"), str):
+            raise RunFileError(label, f"meta.robot must be a load_robot spec, got {spec!r:.80}")
+        for key, kind in (("ee_frame", str), ("package_dirs", list), ("locked_joints", list)):
+            v = spec.get(key)
+            if v is not None and not isinstance(v, kind):
+                raise RunFileError(label, f"meta.robot.{key} must be a {kind.__name__}")
+            if isinstance(v, list) and not all(isinstance(x, str) for x in v):
+                raise RunFileError(label, f"meta.robot.{key} must list strings")
+        caps = spec.get("capsules")
+        if caps is not None and not isinstance(caps, dict):
+            raise RunFileError(label, "meta.robot.capsules must be a table")
+    for key in ("task", "options", "summary"):
+        if key in meta and not isinstance(meta[key], dict):
+            raise RunFileError(label, f"meta.{key} must be a table")
+    obstacles = meta.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise RunFileError(label, "meta.obstacles must be a list")
+    from .obstacles import obstacle_from_dict
+
+    for i, d in enumerate(obstacles):
+        try:
+            if not isinstance(d, dict):
+                raise TypeError(f"expected a table, got {type(d).__name__}")
+            obstacle_from_dict(d)
+        except Exception as exc:  # KeyError, TypeError, ValueError, PinavoidError, ...
+            why = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise RunFileError(label, f"meta.obstacles[{i}] does not rebuild: {why}") from exc
+    return meta
+
+
+def _check_series(label: str, arrays: dict[str, np.ndarray], meta: dict) -> dict:
+    missing = [k for k in SERIES if k not in arrays]
+    if missing:
+        raise RunFileError(label, f"incomplete: missing series {missing}")
+    t = arrays["t"]
+    if t.ndim != 1 or t.size == 0:
+        raise RunFileError(label, f"series 't' must have shape (N,), N >= 1, got {t.shape}")
+    n = t.size
+    bad = [k for k, v in arrays.items() if v.ndim == 0 or v.shape[0] != n]
+    if bad:
+        raise RunFileError(label, f"series {bad} do not have {n} samples like 't'")
+    with np.errstate(all="ignore"):
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t.astype(float)) <= 0):
+            raise RunFileError(label, "series 't' must be finite and strictly increasing")
+    for k in _SCALAR:
+        if arrays[k].ndim != 1:
+            raise RunFileError(label, f"series {k!r} must have shape (N,), got {arrays[k].shape}")
+    for k in _VECTOR3:
+        if arrays[k].shape != (n, 3):
+            raise RunFileError(
+                label, f"series {k!r} must have shape ({n}, 3), got {arrays[k].shape}"
+            )
+    q, dq = arrays["q"], arrays["dq"]
+    if q.ndim != 2 or dq.ndim != 2 or q.shape[1] == 0:
+        raise RunFileError(label, f"series 'q' and 'dq' must be 2-D, got {q.shape}, {dq.shape}")
+    k_obs = len(meta.get("obstacles", []))
+    if arrays["obstacle_pos"].shape != (n, k_obs, 3):
+        raise RunFileError(
+            label,
+            f"series 'obstacle_pos' must have shape ({n}, {k_obs}, 3) for the run's "
+            f"{k_obs} obstacles, got {arrays['obstacle_pos'].shape}",
+        )
+    mode = arrays["mode"]
+    if mode.dtype.kind not in "iub" or np.any((mode < 0) | (mode >= len(MODE_NAMES))):
+        raise RunFileError(label, f"series 'mode' must hold indices into {list(MODE_NAMES)}")
+    return {k: np.array(v) for k, v in arrays.items()}

@@ -3,9 +3,13 @@ r"""Paper-style matplotlib figures from recorded runs (paper figs. 4-16).
 Every function takes :class:`~pinavoid.trajectory.Trajectory` objects and returns the
 :class:`matplotlib.figure.Figure` it drew on. Runs are SI inside (m, s, rad); the figures
 speak the paper's units: positions and clearances in mm, time in s, joint velocities in
-rad/s. The minimum singular value :math:`\sigma_{min}` of a position (or planar) task
-Jacobian has units m/rad and is shown in mm/rad, as the paper's :math:`J = 200[\dots]`
-does; for a pose task (mixed linear and angular rows) it is shown unscaled.
+rad/s, joint accelerations in rad/s². The minimum singular value :math:`\sigma_{min}` of a
+position (or planar) task Jacobian is shown in m/rad, the unit of ``summary.json`` and of the
+run table (the paper's :math:`J = 200[\dots]` gives mm/rad: divide by 1000); for a pose task
+(mixed linear and angular rows) it is shown unscaled.
+
+Every variant has its own colour (``before`` red, ``after`` blue, ``after_safety`` green,
+``smooth_safety`` purple, others from a palette, never two runs of one figure alike).
 
 Figures are built on the non-interactive Agg canvas without :mod:`matplotlib.pyplot`, so
 nothing here needs a display, touches pyplot's global figure list or ever calls ``show``.
@@ -15,6 +19,7 @@ function                                 paper figures
 =======================================  ==============================================
 :func:`plot_sigma_min`                   4, 7, 9, 11, 14
 :func:`plot_joint_velocities`            8, 10, 12, 15
+:func:`plot_joint_accelerations`         (smoothness: the jumps of q̇ per step)
 :func:`plot_locus`                       5, 6, 13, 16
 :func:`plot_clearance`                   (the zones of eq. 13 over time)
 :func:`scenario_figures`                 all of the above for one before/after pair
@@ -37,7 +42,12 @@ from ..trajectory import MODE_NAMES, Trajectory, atomic_write_bytes
 
 __all__ = [
     "DPI",
+    "PLANES",
+    "accelerations",
+    "has_obstacles",
+    "locus_plane",
     "plot_clearance",
+    "plot_joint_accelerations",
     "plot_joint_velocities",
     "plot_locus",
     "plot_sigma_min",
@@ -49,9 +59,29 @@ DPI = 110
 
 MM = 1000.0  # m -> mm
 
-#: Colours of the two variants when runs are overlaid.
-_VARIANT_COLOURS = {"before": "#d62728", "after": "#1f77b4"}
-_FALLBACK_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+#: Colours of the known variants when runs are overlaid (each its own).
+_VARIANT_COLOURS = {
+    "before": "#d62728",
+    "after": "#1f77b4",
+    "after_safety": "#2ca02c",
+    "smooth_safety": "#9467bd",
+}
+#: Colours for other variants, in order, skipping those already used in the figure.
+_FALLBACK_COLOURS = (
+    "#ff7f0e",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#7f7f7f",
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+)
+
+#: Coordinate planes a spatial locus can be drawn in: name -> (axis index, axis index).
+PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 #: Solver modes shaded in time plots, with their colours.
 _MODE_SHADES = {"avoiding": "#ff7f0e", "safety": "#d62728"}
@@ -63,15 +93,15 @@ _CLOSEST_COLOUR = "#d62728"
 
 
 # --------------------------------------------------------------------------- helpers
-def _new_figure(figsize: tuple[float, float], ncols: int = 1, **subplot_kw: Any):
-    """A Figure on an Agg canvas with ``ncols`` axes side by side (no pyplot)."""
+def _new_figure(figsize: tuple[float, float], ncols: int = 1, nrows: int = 1, **subplot_kw: Any):
+    """A Figure on an Agg canvas with ``nrows`` x ``ncols`` axes, row by row (no pyplot)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, ncols, squeeze=False, **subplot_kw)[0]
-    return fig, list(axes)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **subplot_kw)
+    return fig, list(axes.ravel())
 
 
 def _figure_and_axes(ax, figsize: tuple[float, float]):
@@ -140,10 +170,49 @@ def _title(traj: Trajectory) -> str:
     return ": ".join(parts) if parts else "run"
 
 
-def _colour(traj: Trajectory, i: int) -> str:
-    return _VARIANT_COLOURS.get(
-        str(traj.meta.get("variant")), _FALLBACK_COLOURS[i % len(_FALLBACK_COLOURS)]
-    )
+def _colours(runs: Sequence[Trajectory]) -> list[str]:
+    """One colour per run, all different: the variant's own, else the next unused fallback."""
+    out: list[str | None] = [None] * len(runs)
+    used: set[str] = set()
+    for i, r in enumerate(runs):
+        c = _VARIANT_COLOURS.get(str(r.meta.get("variant")))
+        if c is not None and c not in used:
+            out[i] = c
+            used.add(c)
+    spare = (c for c in _FALLBACK_COLOURS if c not in used)
+    for i in range(len(runs)):
+        if out[i] is None:
+            out[i] = next(spare, _FALLBACK_COLOURS[i % len(_FALLBACK_COLOURS)])
+    return out  # type: ignore[return-value]
+
+
+def has_obstacles(runs: Sequence[Trajectory]) -> bool:
+    """Whether any run records an obstacle (meta) or a finite clearance."""
+    for r in runs:
+        if r.meta.get("obstacles"):
+            return True
+        c = np.asarray(r.clearance, dtype=float)
+        if np.isfinite(c).any():
+            return True
+    return False
+
+
+def accelerations(traj: Trajectory) -> np.ndarray:
+    r"""Joint accelerations of a run, shape (N, nv) [rad/s²].
+
+    The run's ``ddq`` series when it records one, else
+    :math:`\ddot q_i = (\dot q_i - \dot q_{i-1})/(t_i - t_{i-1})`, :math:`\ddot q_0 = 0`.
+    """
+    n = len(traj)
+    if "ddq" in traj.series:
+        return np.asarray(traj.series["ddq"], dtype=float).reshape(n, -1)
+    dq = np.asarray(traj.dq, dtype=float).reshape(n, -1)
+    out = np.zeros_like(dq)
+    if n > 1:
+        dt = np.diff(np.asarray(traj.t, dtype=float))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[1:] = np.diff(dq, axis=0) / dt[:, None]
+    return out
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -211,16 +280,22 @@ def _hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _obstacle_outline(obstacle, center: np.ndarray) -> tuple[str, Any]:
-    """The obstacle's xy silhouette at ``center`` [m]: ("circle", radius) or ("polygon", (H, 2))."""
+def _obstacle_outline(
+    obstacle, center: np.ndarray, axes: tuple[int, int] = (0, 1)
+) -> tuple[str, Any]:
+    """The obstacle's silhouette in the plane of ``axes`` at ``center`` [m].
+
+    Returns ("circle", radius) or ("polygon", (H, 2) hull).
+    """
     from ..obstacles import Box, Capsule, Sphere
 
     c = np.asarray(center, dtype=float)
+    ax_idx = list(axes)
     if isinstance(obstacle, Sphere):
         return "circle", float(obstacle.radius)
     if isinstance(obstacle, Capsule):
         half = 0.5 * obstacle.length * obstacle.rotation[:, 2]
-        ends = np.array([c - half, c + half])[:, :2]
+        ends = np.array([c - half, c + half])[:, ax_idx]
         if np.linalg.norm(ends[1] - ends[0]) < 1e-9:
             return "circle", float(obstacle.radius)
         ang = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
@@ -231,18 +306,18 @@ def _obstacle_outline(obstacle, center: np.ndarray) -> tuple[str, Any]:
             [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float
         )
         corners = c + (signs * (0.5 * obstacle.size)) @ obstacle.rotation.T
-        return "polygon", _hull(corners[:, :2])
+        return "polygon", _hull(corners[:, ax_idx])
     r = float(getattr(obstacle, "bounding_radius", 0.0))
     return "circle", r
 
 
-def _obstacle_patch(obstacle, center: np.ndarray, **kw: Any):
-    """A matplotlib patch of the obstacle's xy silhouette, in mm."""
+def _obstacle_patch(obstacle, center: np.ndarray, axes: tuple[int, int] = (0, 1), **kw: Any):
+    """A matplotlib patch of the obstacle's silhouette in the plane of ``axes``, in mm."""
     from matplotlib.patches import Circle, Polygon
 
-    kind, shape = _obstacle_outline(obstacle, center)
+    kind, shape = _obstacle_outline(obstacle, center, axes)
     if kind == "circle":
-        return Circle(tuple(np.asarray(center)[:2] * MM), shape * MM, **kw)
+        return Circle(tuple(np.asarray(center)[list(axes)] * MM), shape * MM, **kw)
     return Polygon(shape * MM, closed=True, **kw)
 
 
@@ -276,7 +351,7 @@ def _sigma_scale(runs: list[Trajectory]) -> tuple[float, str, str]:
     """Display scale, axis label and unit of sigma_min for these runs."""
     kinds = {_task_kind(r) for r in runs}
     if kinds <= {"planar", "position"}:
-        return MM, r"$\sigma_{min}$ [mm/rad]", " mm/rad"
+        return 1.0, r"$\sigma_{min}$ [m/rad]", " m/rad"
     return 1.0, r"$\sigma_{min}$ [SI, mixed units]", ""
 
 
@@ -293,8 +368,9 @@ def plot_sigma_min(traj_or_list: Trajectory | Sequence[Trajectory], ax=None):
         ax: axes to draw on; a new figure when ``None``.
 
     Returns:
-        The Figure. :math:`\sigma_{min}` is in mm/rad for planar and position tasks
-        (units of the Jacobian's linear rows), unscaled for pose tasks.
+        The Figure. :math:`\sigma_{min}` is in m/rad for planar and position tasks
+        (units of the Jacobian's linear rows, as in ``summary.json``), unscaled (SI) for
+        pose tasks.
 
     Raises:
         InvalidInput: no run, or a run without samples.
@@ -302,11 +378,11 @@ def plot_sigma_min(traj_or_list: Trajectory | Sequence[Trajectory], ax=None):
     runs = _as_list(traj_or_list)
     fig, ax = _figure_and_axes(ax, (7.0, 3.8))
     scale, ylabel, unit = _sigma_scale(runs)
-    for i, r in enumerate(runs):
+    for r, colour in zip(runs, _colours(runs), strict=True):
         ax.plot(
             r.t,
             np.asarray(r.sigma_min, dtype=float) * scale,
-            color=_colour(r, i),
+            color=colour,
             lw=1.6,
             label=_label(r),
             gid="sigma_min",
@@ -369,15 +445,123 @@ def plot_joint_velocities(traj: Trajectory, ax=None):
     return fig
 
 
-def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
-    """Movement locus in the xy plane (paper figs. 5, 6, 13, 16), in mm.
+def _acceleration_limits(traj: Trajectory, nv: int) -> np.ndarray | None:
+    """Per-joint acceleration limits from ``meta["options"]["max_joint_acceleration"]``."""
+    value = (traj.meta.get("options") or {}).get("max_joint_acceleration")
+    if value is None or isinstance(value, (bool, str)):
+        return None
+    try:
+        lim = np.broadcast_to(np.asarray(value, dtype=float), (nv,))
+    except ValueError:
+        return None
+    return lim if np.isfinite(lim).all() else None
+
+
+def plot_joint_accelerations(traj: Trajectory, ax=None):
+    r"""Every joint's acceleration over time: the smoothness of the motion.
+
+    :math:`\ddot q_{i,j} = (\dot q_{i,j} - \dot q_{i-1,j})/\Delta t` (the run's ``ddq``
+    series, or recomputed from ``dq``), what a real arm's acceleration limit bounds; a
+    chattering solver shows as a comb of spikes. Avoiding / safety spans are shaded as in
+    :func:`plot_joint_velocities`; acceleration limits recorded in the run's options
+    (``max_joint_acceleration``) are drawn dotted in each joint's colour.
+
+    Args:
+        traj: the run.
+        ax: axes to draw on; a new figure when ``None``.
+
+    Returns:
+        The Figure; the title gives the peak :math:`|\ddot q|` [rad/s²], its joint and time.
+
+    Raises:
+        InvalidInput: not a run, or a run without samples.
+    """
+    traj = _check_run(traj)
+    fig, ax = _figure_and_axes(ax, (7.0, 3.8))
+    acc = accelerations(traj)
+    t = np.asarray(traj.t, dtype=float)
+    _shade_modes(ax, traj)
+    lines = []
+    for j in range(acc.shape[1]):
+        (line,) = ax.plot(
+            t, acc[:, j], lw=1.0, label=rf"$\ddot q_{{{j + 1}}}$", gid="joint_acceleration"
+        )
+        lines.append(line)
+    limits = _acceleration_limits(traj, acc.shape[1])
+    if limits is not None:
+        for line, lim in zip(lines, limits, strict=True):
+            for sign in (1.0, -1.0):
+                ax.axhline(
+                    sign * lim, color=line.get_color(), ls=":", lw=1.0, gid="acceleration_limit"
+                )
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    finite = np.where(np.isfinite(acc), np.abs(acc), -1.0)
+    title = f"joint accelerations — {_title(traj)}"
+    if finite.size and finite.max() >= 0:
+        i, j = np.unravel_index(int(np.argmax(finite)), finite.shape)
+        names = traj.meta.get("joint_names") or []
+        joint = names[j] if j < len(names) else f"joint {j + 1}"
+        title += f"\npeak |q̈| = {finite[i, j]:.3g} rad/s² ({joint}, t = {t[i]:.3f} s)"
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("joint acceleration [rad/s²]")
+    ax.set_title(title, fontsize=11)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+    return fig
+
+
+def _arm_base(robot) -> np.ndarray:
+    """World position of the first joint of the arm chain, shape (3,) [m] (at the neutral q)."""
+    import pinocchio as pin
+
+    chain = _arm_chain(robot)
+    if not chain:
+        return np.zeros(3)
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, pin.neutral(robot.model))
+    return np.array(data.oMi[chain[0]].translation)
+
+
+def locus_plane(runs: Sequence[Trajectory], robots: Sequence | None = None) -> str:
+    """The coordinate plane that shows the runs' motion best: ``"xy"``, ``"xz"`` or ``"yz"``.
+
+    The motion is the end effector's path and (when the robot is known) the path of every
+    joint of the arm over 12 instants; the axis along which these points move least (the
+    smallest sum of their variances over time) is the one dropped.
+
+    Args:
+        runs: the runs drawn with the same axes (e.g. before and after).
+        robots: their robots (``None`` entries: the end-effector path only).
+
+    Returns:
+        A key of :data:`PLANES`.
+    """
+    spread = np.zeros(3)
+    robots = list(robots) if robots is not None else [None] * len(runs)
+    for traj, robot in zip(runs, robots, strict=True):
+        ee = np.asarray(traj.ee, dtype=float)
+        spread += np.nanvar(ee, axis=0) if len(ee) else 0.0
+        if robot is not None:
+            data = robot.model.createData()
+            chain = _arm_chain(robot)
+            idx = _pose_indices(np.asarray(traj.t, dtype=float), 12)
+            q = np.asarray(traj.q, dtype=float)
+            pts = np.array([_arm_points(robot, data, chain, q[i]) for i in idx])  # (P, J+1, 3)
+            spread += np.var(pts, axis=0).sum(axis=0)
+    drop = int(np.argmin(spread))
+    return {2: "xy", 1: "xz", 0: "yz"}[drop]
+
+
+def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None, plane=None):
+    """Movement locus in a coordinate plane (paper figs. 5, 6, 13, 16), in mm.
 
     Draws the arm at ``n_poses`` regular instants (links as thick lines, joints as dots,
     older poses lighter), the obstacles at those instants (a moving obstacle faint at each
     instant, with its centre's path dotted), the end-effector reference path (dashed) and
     actual path (solid), and marks the closest approach: the mark point S and the obstacle
-    witness point at the sample of minimum clearance. Spatial runs are projected onto xy,
-    with a note saying so.
+    witness point at the sample of minimum clearance. Planar runs are drawn in xy; spatial
+    runs in the coordinate plane that shows their motion best (:func:`locus_plane`, or
+    ``plane``), with a note naming the dropped axis.
 
     Artists carry gids for tests and post-processing: ``"arm_pose"`` (one line per
     pose), ``"ee_actual"``, ``"ee_reference"``, ``"obstacle"``, ``"obstacle_path"``,
@@ -389,20 +573,34 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
         n_poses: number of arm poses drawn, >= 1 (at most the number of samples).
         robot: the run's robot, to skip reloading it (default ``traj.robot()``); when
             neither is available the arm is left out and the paths are still drawn.
+        plane: ``"xy"``, ``"xz"`` or ``"yz"`` (:data:`PLANES`); ``None`` chooses (xy for
+            planar runs).
 
     Returns:
         The Figure.
 
     Raises:
-        InvalidInput: not a run, a run without samples, or ``n_poses`` < 1.
+        InvalidInput: not a run, a run without samples, ``n_poses`` < 1, or an unknown
+            ``plane``.
     """
     traj = _check_run(traj)
     if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)) or n_poses < 1:
         raise InvalidInput("n_poses", f"expected an integer >= 1, got {n_poses!r}")
+    if plane is not None and plane not in PLANES:
+        raise InvalidInput("plane", f"expected one of {list(PLANES)}, got {plane!r}")
     from matplotlib.lines import Line2D
 
     fig, ax = _figure_and_axes(ax, (6.4, 6.0))
     planar = _is_planar(traj)
+    if robot is None:
+        try:
+            robot = traj.robot()
+        except (PinavoidError, KeyError, TypeError, OSError):
+            robot = None
+    if plane is None:
+        plane = "xy" if planar else locus_plane([traj], [robot])
+    axes = PLANES[plane]
+    ix, iy = axes
     t = np.asarray(traj.t, dtype=float)
     poses = _pose_indices(t, int(n_poses))
     fade = np.linspace(0.25, 1.0, len(poses)) if len(poses) > 1 else np.ones(1)
@@ -424,6 +622,7 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
                     _obstacle_patch(
                         obs,
                         path[i],
+                        axes,
                         facecolor=_OBSTACLE_FACE,
                         alpha=0.10 + 0.25 * a,
                         edgecolor="0.35",
@@ -432,13 +631,19 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
                     )
                 )
             ax.plot(
-                path[:, 0] * MM, path[:, 1] * MM, color="0.35", ls=":", lw=1.2, gid="obstacle_path"
+                path[:, ix] * MM,
+                path[:, iy] * MM,
+                color="0.35",
+                ls=":",
+                lw=1.2,
+                gid="obstacle_path",
             )
         else:
             ax.add_patch(
                 _obstacle_patch(
                     obs,
                     path[0],
+                    axes,
                     facecolor=_OBSTACLE_FACE,
                     alpha=0.55,
                     edgecolor="0.25",
@@ -485,11 +690,6 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
         )
 
     # arm poses
-    if robot is None:
-        try:
-            robot = traj.robot()
-        except (PinavoidError, KeyError, TypeError, OSError):
-            robot = None
     if robot is not None:
         import matplotlib as mpl
 
@@ -500,8 +700,8 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
         for a, i in zip(fade, poses, strict=True):
             pts = _arm_points(robot, data, chain, q[i]) * MM
             ax.plot(
-                pts[:, 0],
-                pts[:, 1],
+                pts[:, ix],
+                pts[:, iy],
                 "-o",
                 color=cmap(0.3 + 0.65 * a),
                 alpha=0.35 + 0.65 * a,
@@ -513,7 +713,10 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
                 gid="arm_pose",
                 zorder=3,
             )
-        ax.plot([0.0], [0.0], marker="^", color="black", ms=9, ls="none", zorder=4, gid="base")
+        base = _arm_base(robot) * MM
+        ax.plot(
+            [base[ix]], [base[iy]], marker="^", color="black", ms=9, ls="none", zorder=4, gid="base"
+        )
         handles.append(
             Line2D(
                 [],
@@ -531,8 +734,8 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
     ee = np.asarray(traj.ee, dtype=float)
     ref = np.asarray(traj.ee_ref, dtype=float)
     (ref_line,) = ax.plot(
-        ref[:, 0] * MM,
-        ref[:, 1] * MM,
+        ref[:, ix] * MM,
+        ref[:, iy] * MM,
         color=_REFERENCE_COLOUR,
         ls="--",
         lw=1.6,
@@ -541,8 +744,8 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
         zorder=5,
     )
     (ee_line,) = ax.plot(
-        ee[:, 0] * MM,
-        ee[:, 1] * MM,
+        ee[:, ix] * MM,
+        ee[:, iy] * MM,
         color=_ACTUAL_COLOUR,
         lw=1.3,
         label="EE actual",
@@ -560,19 +763,19 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
         label = f"closest: {d * MM:.1f} mm at t = {t[i_min]:.2f} s" + (
             " (penetration)" if d < 0 else ""
         )
-        if np.all(np.isfinite(s[:2])):
-            if np.all(np.isfinite(o[:2])):
+        if np.all(np.isfinite(s[[ix, iy]])):
+            if np.all(np.isfinite(o[[ix, iy]])):
                 ax.plot(
-                    [s[0] * MM, o[0] * MM],
-                    [s[1] * MM, o[1] * MM],
+                    [s[ix] * MM, o[ix] * MM],
+                    [s[iy] * MM, o[iy] * MM],
                     color=_CLOSEST_COLOUR,
                     lw=1.0,
                     zorder=7,
                     gid="closest_segment",
                 )
             (mark,) = ax.plot(
-                [s[0] * MM],
-                [s[1] * MM],
+                [s[ix] * MM],
+                [s[iy] * MM],
                 marker="X",
                 color=_CLOSEST_COLOUR,
                 ms=9,
@@ -593,6 +796,7 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
                     _obstacle_patch(
                         obstacles[k],
                         obstacle_pos[i_min, k],
+                        axes,
                         fill=False,
                         ls="--",
                         lw=1.0,
@@ -604,24 +808,14 @@ def plot_locus(traj: Trajectory, ax=None, n_poses: int = 12, *, robot=None):
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.margins(0.06)
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
+    ax.set_xlabel(f"{'xyz'[ix]} [mm]")
+    ax.set_ylabel(f"{'xyz'[iy]} [mm]")
     ax.grid(True, alpha=0.3)
     title = f"movement locus — {_title(traj)}"
     if not planar:
-        title += " (xy projection)"
-        ax.text(
-            0.01,
-            0.01,
-            "spatial run: projected onto the xy plane (z dropped)",
-            transform=ax.transAxes,
-            fontsize=8,
-            style="italic",
-            color="0.3",
-            va="bottom",
-            ha="left",
-        )
-    ax.set_title(title)
+        dropped = "xyz"[3 - ix - iy]
+        title += f"\n({plane} projection: spatial run, {dropped} dropped)"
+    ax.set_title(title, fontsize=11)
     ax.legend(
         handles=handles,
         loc="upper center",
@@ -654,11 +848,11 @@ def plot_clearance(traj_or_list: Trajectory | Sequence[Trajectory], ax=None):
     runs = _as_list(traj_or_list)
     fig, ax = _figure_and_axes(ax, (7.0, 3.8))
     any_finite = False
-    for i, r in enumerate(runs):
+    for r, colour in zip(runs, _colours(runs), strict=True):
         c = np.asarray(r.clearance, dtype=float) * MM
         c = np.where(np.isfinite(c), c, np.nan)
         any_finite |= bool(np.isfinite(c).any())
-        ax.plot(r.t, c, color=_colour(r, i), lw=1.6, label=_label(r), gid="clearance", zorder=3)
+        ax.plot(r.t, c, color=colour, lw=1.6, label=_label(r), gid="clearance", zorder=3)
     d1 = sorted({v for v in (_option(r, "d1") for r in runs) if v is not None and math.isfinite(v)})
     d2 = sorted({v for v in (_option(r, "d2") for r in runs) if v is not None and math.isfinite(v)})
     if not any_finite:
@@ -691,11 +885,23 @@ def plot_clearance(traj_or_list: Trajectory | Sequence[Trajectory], ax=None):
     for v in d2:
         ax.axhline(
             v * MM,
-            color="#d62728",
+            color="#a50f15",
             ls="--",
             lw=1.1,
             label=f"d2 = {v * MM:.4g} mm (extremely dangerous)",
             gid="d2",
+        )
+    safety = sorted(
+        {v for v in (_option(r, "safety_distance") for r in runs) if v is not None and v > 0}
+    )
+    for v in safety:
+        ax.axhline(
+            v * MM,
+            color="black",
+            ls=":",
+            lw=1.1,
+            label=f"safety distance = {v * MM:.4g} mm",
+            gid="safety_distance",
         )
     ax.axhline(0.0, color="black", lw=2.0, label="contact", gid="contact", zorder=2)
     ax.set_ylim(min(lo, 0.0) - 0.03 * top, top)
@@ -718,10 +924,12 @@ def scenario_figures(
 
     Files, in ``out_dir``:
 
-    * ``{prefix}_locus.png``: :func:`plot_locus` before | after, same axis limits;
+    * ``{prefix}_locus.png``: :func:`plot_locus` before | after, same plane and limits;
     * ``{prefix}_sigma.png``: :func:`plot_sigma_min` of both, overlaid;
-    * ``{prefix}_joint_velocity.png``: :func:`plot_joint_velocities` before | after;
-    * ``{prefix}_clearance.png``: :func:`plot_clearance` of both, overlaid.
+    * ``{prefix}_joint_velocity.png``: :func:`plot_joint_velocities` before | after, with
+      :func:`plot_joint_accelerations` before | after below;
+    * ``{prefix}_clearance.png``: :func:`plot_clearance` of both, overlaid; only when a run
+      has obstacles (:func:`has_obstacles`).
 
     Each figure is rendered to bytes first and then written with
     :func:`~pinavoid.trajectory.atomic_write_bytes`, so a file is complete or absent.
@@ -733,7 +941,7 @@ def scenario_figures(
         prefix: file name prefix, e.g. ``"static_obstacle"``.
 
     Returns:
-        The paths written, in the order above.
+        The paths written, in the order above (three without obstacles).
 
     Raises:
         InvalidInput: a run is not a Trajectory or has no samples, or ``prefix`` is empty
@@ -767,20 +975,25 @@ def scenario_figures(
 
     figures: dict[str, Any] = {}
 
-    fig, axes = _new_figure((12.0, 6.0), ncols=2)
+    plane = "xy" if all(_is_planar(r) for r in runs) else locus_plane(runs, robots)
+    fig, axes = _new_figure((12.0, 6.2), ncols=2)
     for ax, r, rb in zip(axes, runs, robots, strict=True):
-        plot_locus(r, ax=ax, robot=rb)
+        plot_locus(r, ax=ax, robot=rb, plane=plane)
     _common_limits(axes)
     figures["locus"] = fig
 
     figures["sigma"] = plot_sigma_min(runs)
 
-    fig, axes = _new_figure((12.0, 4.0), ncols=2, sharex=True)
-    for ax, r in zip(axes, runs, strict=True):
+    fig, axes = _new_figure((12.0, 7.6), ncols=2, nrows=2, sharex=True)
+    for ax, r in zip(axes[:2], runs, strict=True):
         plot_joint_velocities(r, ax=ax)
+        ax.set_xlabel("")  # shared with the acceleration panel below
+    for ax, r in zip(axes[2:], runs, strict=True):
+        plot_joint_accelerations(r, ax=ax)
     figures["joint_velocity"] = fig
 
-    figures["clearance"] = plot_clearance(runs)
+    if has_obstacles(runs):
+        figures["clearance"] = plot_clearance(runs)
 
     paths = []
     for name, fig in figures.items():

@@ -55,6 +55,7 @@ import pinocchio as pin
 import umsgpack
 import zmq
 
+from .. import bounds
 from .._validate import positive
 from ..errors import InvalidInput, ViewerError
 from ..obstacles import Box, Capsule, Obstacle, Sphere
@@ -153,6 +154,8 @@ def frame_schedule(t: Any, fps: float | None = None) -> FrameSchedule:
 
     Raises:
         InvalidInput: no samples, times not finite or not increasing, bad ``fps``.
+        ResourceLimitError: more frames than :attr:`pinavoid.bounds.Limits.max_frames`
+            (checked before the schedule is allocated).
     """
     fps = DEFAULT_FPS if fps is None else positive("fps", fps)
     t = np.asarray(t, dtype=float).reshape(-1)
@@ -168,6 +171,14 @@ def frame_schedule(t: Any, fps: float | None = None) -> FrameSchedule:
     if n == 1:
         idx = np.zeros(1, dtype=int)
     else:
+        frames = duration * fps + 1  # inf on overflow
+        bounds.check(
+            "the animation",
+            frames,
+            "max_frames",
+            "frames",
+            f"{duration:g} s at {fps:g} fps",
+        )
         tau = np.arange(math.floor(duration * fps + 1e-9) + 1) / fps
         hi = np.clip(np.searchsorted(rel, tau), 1, n - 1)
         lo = hi - 1
