@@ -134,3 +134,15 @@ def test_screen_closest_matches_compute_closest(panda):
                 assert (a.link_index, a.obstacle_index) == (b.link_index, b.obstacle_index)
                 np.testing.assert_array_equal(a.point_link, b.point_link)
                 np.testing.assert_array_equal(a.normal, b.normal)
+
+
+def test_self_collision_cost_is_measured_on_and_off(quick):
+    r, _ = quick
+    by_case = {s["case"]: s for s in r["step"]}
+    assert by_case["panda_pose_1_spheres"]["self_collision"] is True
+    assert by_case["panda_pose_1_spheres_noself"]["self_collision"] is False
+    ratio = r["self_collision_ratio"]
+    assert ratio == pytest.approx(
+        by_case["panda_pose_1_spheres"]["median_us"]
+        / by_case["panda_pose_1_spheres_noself"]["median_us"]
+    )

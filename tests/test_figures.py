@@ -416,7 +416,12 @@ def test_every_variant_has_its_own_colour(static_pair):
         (ax,) = plot(runs).axes
         colours = [line.get_color() for line in _lines(ax, gid)]
         assert len(set(colours)) == len(names), colours
-    # the same variant keeps its colour from figure to figure (before vs after_safety pair)
+    # a before / after_safety pair (one figure set of the reproduction) is told apart
+    for plot, gid in ((plot_sigma_min, "sigma_min"), (plot_clearance, "clearance")):
+        (ax,) = plot([runs[0], runs[2]]).axes
+        first, second = (line.get_color() for line in _lines(ax, gid))
+        assert first != second
+    # the same variant keeps its colour from figure to figure
     (ax1,) = plot_sigma_min([runs[0], runs[2]]).axes
     (ax2,) = plot_sigma_min(runs).axes
     assert [c.get_color() for c in _lines(ax1, "sigma_min")] == [

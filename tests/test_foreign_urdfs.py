@@ -16,7 +16,7 @@ import pinocchio as pin
 import pytest
 
 from pinavoid import load_robot
-from pinavoid.scenario import load_scenario, shipped_scenarios
+from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 
 DATA = Path(__file__).resolve().parent / "data" / "foreign"
@@ -96,7 +96,8 @@ def test_the_gen3_meshes_come_through_package_uris():
     assert pin.isNormalized(robot.model, q)
 
 
-FOREIGN = {n: p for n, p in shipped_scenarios().items() if n.startswith("foreign_")}
+# beside their URDFs in the source tree (not in the wheel: the corpus is test data)
+FOREIGN = {p.stem: p for p in sorted((DATA / "scenarios").glob("foreign_*.toml"))}
 
 
 def test_every_arm_has_a_shipped_scenario():
@@ -116,3 +117,30 @@ def test_scenario_collides_without_avoidance_and_keeps_clear_with_it(name):
     assert not out["after"]["collided"] and out["after"]["min_clearance_m"] > 0
     # the end effector holds its pose / position while it avoids (2 cm)
     assert out["after"]["max_tracking_error_m"] < 0.02
+
+
+def test_playback_of_a_continuous_joint_run_matches_forward_kinematics():
+    """Run files keep q (N, nq) and dq (N, nv); Meshcat playback poses the links from q."""
+    from pinavoid.viz.meshcat_play import build_animation
+
+    sc = load_scenario(FOREIGN["foreign_kinova_gen3"])
+    robot = sc.load_robot()
+    task = type(sc.task)(
+        "pose", velocity=[0.0, 0.0, 0.0, 0.0, 0.0, 0.05], duration=0.5, dt=0.01, feedback_gain=2.0
+    )
+    traj = simulate(robot, task, sc.initial_q(robot), sc.obstacles, sc.variants["after"])
+    q = traj.series["q"]
+    assert q.shape == (51, 11) and traj.series["dq"].shape == (51, 7)
+    scene = build_animation(traj, robot)
+    clip = {p.lower(): c for p, c in scene.animation.clips.items()}
+    data, gdata = robot.model.createData(), robot.visual_model.createData()
+    gid = max(
+        range(len(robot.visual_model.geometryObjects)),
+        key=lambda i: robot.visual_model.geometryObjects[i].parentJoint,
+    )
+    g = robot.visual_model.geometryObjects[gid]
+    track = clip[f"/meshcat/robot/visuals/{g.name}".lower()].tracks["position"]
+    for k, j in enumerate(scene.schedule.sample_index):
+        pin.forwardKinematics(robot.model, data, q[j])
+        pin.updateGeometryPlacements(robot.model, data, robot.visual_model, gdata)
+        np.testing.assert_allclose(track.values[k], gdata.oMg[gid].translation, atol=1e-9)

@@ -114,9 +114,10 @@ def test_chain_robot_list_is_every_erd_urdf_with_six_chained_joints():
         if _urdf_chain_length(os.path.join(getModelPath(sub), sub)) >= 6:
             found.append(name)
     assert sorted(found) == sorted(CHAIN_ROBOTS)
-    doc = (ROOT / "docs" / "robots.md").read_text()
-    for name in CHAIN_ROBOTS:
-        assert f"`{name}`" in doc, name
+    for doc in (ROOT / "docs" / "robots.md", ROOT / "README.md"):
+        text = doc.read_text()
+        for name in CHAIN_ROBOTS:
+            assert f"`{name}`" in text, (doc.name, name)
 
 
 @pytest.mark.slow

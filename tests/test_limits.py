@@ -214,3 +214,19 @@ def test_simulation_with_continuous_joints_integrates_on_the_manifold(mixed):
     for i in range(0, 100, 17):
         d = pin.difference(mixed.model, q[i], q[i + 1]) / 0.01
         np.testing.assert_allclose(d, traj.series["dq"][i], atol=1e-9)
+
+
+def test_free_flyer_and_spherical_joints_are_unbounded(tmp_path):
+    """Multi-DOF joints: their q entries are not tangent coordinates, so no limit applies."""
+    import pinocchio as pin
+
+    from pinavoid.limits import dof_limits
+
+    p = tmp_path / "mixed.urdf"
+    p.write_text(MIXED_URDF)
+    model = pin.buildModelFromUrdf(str(p), pin.JointModelFreeFlyer())
+    model.lowerPositionLimit = np.full(model.nq, -1.0)  # finite on every q entry
+    model.upperPositionLimit = np.full(model.nq, 1.0)
+    lim = dof_limits(model)
+    assert model.nv == 10 and np.all(np.isinf(lim.lower[:6])) and np.all(np.isinf(lim.upper[:6]))
+    np.testing.assert_array_equal(lim.bounded[6:], [False, True, True, False])

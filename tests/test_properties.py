@@ -217,6 +217,8 @@ def test_inactive_and_nonsingular_step_tracks_exactly(chain, frac, xdot, far, me
     # "inactive": no obstacle in range and no self-collision rows (on by default for > 3 links)
     opts = SolverOptions(method=method, use_velocity_limits=False, self_collision=False)
     J = robot.frame_jacobian(q)[:3]
+    # mimic joints can leave fewer than 3 DOF: a 3-D task then has no exact solution
+    assume(robot.nv >= 3)
     sigma_min = np.linalg.svd(J, compute_uv=False)[-1]
     assume(sigma_min >= opts.sigma0 * 1.01)
     # far obstacles exercise the screen; none is within the activation distance
@@ -303,7 +305,7 @@ def test_chains_include_continuous_prismatic_and_mimic_joints():
     urdf, nv = find(
         chains(min_joints=4),
         lambda c: all(t in c[0] for t in ('"continuous"', '"prismatic"', "<mimic")),
-        settings=settings(database=None, max_examples=2000),
+        settings=settings(database=None, max_examples=500, phases=[Phase.generate]),
     )
     robot = _load(urdf)
     assert robot.nv == nv and robot.nq > robot.nv

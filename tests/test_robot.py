@@ -395,6 +395,19 @@ def test_base_placement_moves_the_whole_robot():
             (W * plain.frame_placement(plain.q0)).homogeneous,
             atol=1e-9,
         )
+        # every frame, the world-fixed ones (root links) included
+        d0, d1 = plain.model.createData(), moved.model.createData()
+        pin.framesForwardKinematics(plain.model, d0, plain.q0)
+        pin.framesForwardKinematics(moved.model, d1, moved.q0)
+        assert any(f.parentJoint == 0 and f.name != "universe" for f in plain.model.frames)
+        for i, f in enumerate(plain.model.frames):
+            if f.name == "universe":
+                continue
+            np.testing.assert_allclose(
+                d1.oMf[moved.model.getFrameId(f.name, f.type)].homogeneous,
+                (W * d0.oMf[i]).homogeneous,
+                atol=1e-9,
+            )
         seg0, seg1 = plain.capsule_segments(plain.q0), moved.capsule_segments(moved.q0)
         np.testing.assert_allclose(seg1, seg0 @ W.rotation.T + W.translation, atol=1e-9)
         # the spec rebuilds the same robot (what run files store)
@@ -439,3 +452,23 @@ def test_reference_posture_is_wrapped_into_the_limits():
         data.oMf[ref.model.getFrameId(kinova.ee_frame)].translation,
         atol=1e-9,
     )
+
+
+def test_locking_a_primary_joint_locks_its_mimic_joints(tmp_path, rng):
+    mimic = '<mimic joint="j2" multiplier="2" offset="0.1"/>'
+    joints = [
+        ("revolute", "0 0 1", LIM),
+        ("revolute", "0 1 0", LIM),
+        ("revolute", "0 1 0", WIDE + mimic),
+        ("revolute", "1 0 0", LIM),
+    ]
+    free = [(k, a, WIDE if i == 2 else t) for i, (k, a, t) in enumerate(joints)]
+    rl = load_robot(_write(tmp_path, "m.urdf", _chain_urdf(joints)), locked_joints=["j2"])
+    rf = load_robot(_write(tmp_path, "f.urdf", _chain_urdf(free)))
+    assert list(rl.model.names[1:]) == ["j1", "j4"]
+    for _ in range(5):
+        a, d = rng.uniform(-2, 2, 2)
+        # j2 locked at 0, so its mimic sits at 2 * 0 + 0.1
+        np.testing.assert_allclose(
+            rl.ee_position([a, d]), rf.ee_position([a, 0.0, 0.1, d]), atol=1e-12
+        )

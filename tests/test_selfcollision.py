@@ -183,6 +183,20 @@ def test_bad_srdf_is_a_pinavoid_error_naming_the_file(panda, tmp_path, text, nee
     assert str(p) in str(err.value) and needle in str(err.value)
 
 
+def test_user_srdf_disables_exactly_its_pairs(panda, tmp_path):
+    p = tmp_path / "mine.srdf"
+    p.write_text(
+        '<robot name="panda">'
+        '<disable_collisions link1="panda_link5" link2="panda_hand" reason="user"/>'
+        '<disable_collisions link1="no_such_link" link2="panda_link1" reason="ignored"/>'
+        "</robot>"
+    )
+    sel = select_pairs(panda, srdf=p, exclude_overlapping_at_q0=False)
+    srdf = [(e.link_a, e.link_b) for e in sel.excluded if e.reason == "srdf"]
+    assert srdf == [("panda_link5", "panda_hand")]
+    assert sel.srdf == str(p)
+
+
 def test_missing_srdf_names_the_file(panda, tmp_path):
     p = tmp_path / "nope.srdf"
     with pytest.raises(SRDFError, match=r"nope\.srdf: no such file"):
@@ -203,7 +217,22 @@ def test_pairs_by_name_and_bad_names(panda):
 def test_default_on_semantics(r3, panda, xarm7):
     assert not self_collision_default(r3)  # 3 moving links, no SRDF
     assert self_collision_default(panda)  # SRDF (and 10 links)
-    assert self_collision_default(xarm7)  # 7 moving links
+    bare = pinavoid.Robot.from_models(xarm7.model, xarm7.collision_model)
+    assert bare.srdf_path is None
+    assert self_collision_default(bare)  # no SRDF, 7 moving links
+    from pinavoid.solver import AvoidanceSolver, SolverOptions
+
+    # the solver follows it when SolverOptions.self_collision is None (the default) ...
+    assert not AvoidanceSolver(r3, "planar").self_collision
+    assert AvoidanceSolver(panda, "position").self_collision
+    assert AvoidanceSolver(xarm7, "position").self_collision
+    # ... and the option forces it either way
+    assert AvoidanceSolver(r3, "planar", SolverOptions(self_collision=True)).self_collision
+    assert not AvoidanceSolver(
+        panda, "position", SolverOptions(self_collision=False)
+    ).self_collision
+    # no avoidance at all: no rows either
+    assert not AvoidanceSolver(panda, "position", SolverOptions(method="dls")).self_collision
 
 
 # ---------------------------------------------------------------------- screen + narrow phase
@@ -398,3 +427,20 @@ def test_selfcollision_scenario_with_rows_both_clearances_stay_positive(folded_e
     summary = traj.meta["summary"]
     assert summary["min_self_clearance_m"] == pytest.approx(self_.min(), abs=1e-9)
     assert summary["min_clearance_m"] == pytest.approx(obst.min(), abs=1e-9)
+
+
+def test_info_prints_the_number_of_pairs_checked(r3):
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "pinavoid.cli", "info", "planar_3r"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    sel = select_pairs(r3)
+    n_all = len(sel.pairs) + len(sel.excluded)
+    assert f"self-collision {len(sel.pairs)} pairs checked of {n_all}" in proc.stdout
+    assert "default off" in proc.stdout

@@ -398,7 +398,10 @@ class OutputSet:
             try:
                 self.commit()
             except BaseException:
-                self.abort()
+                # a signal held back during the renames arrives once they are done: the
+                # files are then all in place, and stay
+                if self.stage_dir is not None:
+                    self.abort()
                 raise
         else:
             self.abort()

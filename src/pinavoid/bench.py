@@ -44,7 +44,7 @@ import pinocchio as pin
 from .distance import DistanceScreen
 from .obstacles import ObstacleSet, Sphere
 from .robot import Robot, load_robot
-from .solver import AvoidanceSolver
+from .solver import AvoidanceSolver, SolverOptions
 
 __all__ = ["interleaved", "main", "run", "stats"]
 
@@ -189,6 +189,15 @@ def step_cases(sizes: Sequence[int]) -> list[dict]:
                 "n_obstacles": n,
             }
         )
+    # the same panda case with self-collision avoidance switched off (on is the default
+    # for the panda, which ships an SRDF): the pair gives the cost of the self rows as a ratio
+    cases.append(
+        {
+            **cases[1],
+            "name": "panda_pose_1_spheres_noself",
+            "options": SolverOptions(self_collision=False),
+        }
+    )
     cases.append(
         {
             "name": "xarm7_position_1_sphere",
@@ -207,7 +216,7 @@ def bench_steps(cases: list[dict], reps: int) -> list[dict]:
     """Step latency of every case (cases interleaved with each other)."""
     methods, meta = {}, {}
     for c in cases:
-        solver = AvoidanceSolver(c["robot"], c["task"])
+        solver = AvoidanceSolver(c["robot"], c["task"], c.get("options"))
         res = solver._step(c["q"], c["xdot"], c["obstacles"], 0.0)
         methods[c["name"]] = lambda s=solver, c=c: s._step(c["q"], c["xdot"], c["obstacles"], 0.0)
         meta[c["name"]] = {
@@ -217,6 +226,7 @@ def bench_steps(cases: list[dict], reps: int) -> list[dict]:
             "n_links": len(c["robot"].capsules),
             "n_obstacles": len(c["obstacles"]),
             "mode": res.diagnostics.mode,
+            "self_collision": solver.self_screen is not None,
             "clearance_m": res.diagnostics.clearance,
             "dq_finite": bool(np.all(np.isfinite(res.dq))),
         }
@@ -702,6 +712,11 @@ def run(quick: bool = False, peers: bool = True) -> dict:
     sizes = SIZES_QUICK if quick else SIZES_FULL
     out: dict[str, Any] = {"machine": machine(), "quick": quick}
     out["step"] = bench_steps(step_cases((1, 10, 100, 1000)), reps)
+    by_case = {x["case"]: x for x in out["step"]}
+    out["self_collision_ratio"] = (
+        by_case["panda_pose_1_spheres"]["median_us"]
+        / by_case["panda_pose_1_spheres_noself"]["median_us"]
+    )
     out["peers"] = bench_peers(reps // 2 if quick else 2000) if peers else None
     out["screen"] = bench_screen(sizes, 200 if quick else 2000)
     out["throughput"] = bench_throughput(1 if quick else 3)
@@ -764,6 +779,12 @@ def format_report(r: dict) -> str:
         L.append(
             f"{s['case']:<28s} {s['mode']:<9s} {s['median_us']:8.1f} {s['p95_us']:8.1f} "
             f"{s['p99_us']:8.1f} {s['reps']:6d}"
+        )
+    sc = r.get("self_collision_ratio")
+    if sc is not None:
+        L.append(
+            f"self-collision cost: panda 1 sphere with / without self rows = {sc:.2f}x "
+            "(same run, interleaved)"
         )
     if r.get("peers"):
         L.append("")

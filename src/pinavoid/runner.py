@@ -255,8 +255,22 @@ def run_scenarios(
         warn(w)
     out = Path(out_dir)
     outs = plan.outputs
-    rows = []
+    rows: list[dict] = []
     summary: dict = {"runs": {}, "files": []}
+    try:
+        _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html)
+    finally:  # also when a signal arrived just after the files were moved into place
+        for p in outs.committed:
+            if on_written is not None:
+                on_written(p)
+    if stream is not None:
+        print(format_table(rows), file=stream)
+        print(f"\nwrote {len(outs.committed)} files to {out}", file=stream)
+    return summary
+
+
+def _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html) -> None:
+    """Run a checked plan into its output set (staged, then committed)."""
     wall0 = time.perf_counter()
     with outs:
         stage = outs.stage_dir
@@ -320,10 +334,3 @@ def run_scenarios(
         summary["total_wall_time_s"] = time.perf_counter() - wall0
         summary["files"] = list(outs.names)
         atomic_write_text(outs.stage("summary.json"), to_json(summary), root=stage)
-    for p in outs.committed:
-        if on_written is not None:
-            on_written(p)
-    if stream is not None:
-        print(format_table(rows), file=stream)
-        print(f"\nwrote {len(outs.committed)} files to {out}", file=stream)
-    return summary

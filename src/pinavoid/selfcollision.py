@@ -627,7 +627,7 @@ def relative_normal_row(model: pin.Model, data: pin.Data, pair: SelfPairDistance
     ):
         if joint == 0:
             continue
-        J = pin.getJointJacobian(model, data, int(joint), pin.LOCAL_WORLD_ALIGNED)
+        J = pin.getJointJacobian(model, data, int(joint), pin.LOCAL_WORLD_ALIGNED).reshape(6, -1)
         r = np.asarray(point, dtype=float) - data.oMi[int(joint)].translation
         w = np.concatenate([n, np.cross(r, n)])
         row += sign * (w @ J)

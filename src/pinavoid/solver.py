@@ -723,7 +723,7 @@ class AvoidanceSolver:
         pin.updateFramePlacements(self.model, self.data)
         return pin.getFrameJacobian(
             self.model, self.data, self.robot.ee_frame_id, pin.LOCAL_WORLD_ALIGNED
-        )[self.rows]
+        ).reshape(6, -1)[self.rows]
 
     def task_position(self, q) -> np.ndarray:
         """End-effector position at ``q``, shape (3,) [m]."""
@@ -734,7 +734,9 @@ class AvoidanceSolver:
 
         Valid for the kinematic state of the last step (or :meth:`task_jacobian`) call.
         """
-        Jj = pin.getJointJacobian(self.model, self.data, pair.joint_id, pin.LOCAL_WORLD_ALIGNED)
+        Jj = pin.getJointJacobian(
+            self.model, self.data, pair.joint_id, pin.LOCAL_WORLD_ALIGNED
+        ).reshape(6, -1)
         r = pair.point_link - self.data.oMi[pair.joint_id].translation
         return _point_jacobian(Jj, r)
 
@@ -788,7 +790,9 @@ class AvoidanceSolver:
         one (6,) x (6, nv) product instead of forming the (3, nv) :math:`J_S`.
         Valid for the kinematic state of the last step.
         """
-        Jj = pin.getJointJacobian(self.model, self.data, pair.joint_id, pin.LOCAL_WORLD_ALIGNED)
+        Jj = pin.getJointJacobian(
+            self.model, self.data, pair.joint_id, pin.LOCAL_WORLD_ALIGNED
+        ).reshape(6, -1)
         n0, n1, n2 = pair.normal.tolist()
         r0, r1, r2 = (pair.point_link - self.data.oMi[pair.joint_id].translation).tolist()
         w = np.array([n0, n1, n2, r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0])
@@ -870,9 +874,10 @@ class AvoidanceSolver:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         # the task rows are always the first m rows of the 6-D frame Jacobian
-        J = pin.getFrameJacobian(model, data, self.robot.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)[
-            : len(self.rows)
-        ]
+        # reshape: eigenpy returns a (6,) vector for a one-DOF model
+        J = pin.getFrameJacobian(
+            model, data, self.robot.ee_frame_id, pin.LOCAL_WORLD_ALIGNED
+        ).reshape(6, -1)[: len(self.rows)]
         m, n = J.shape
         # thin SVD: only the first min(m, n) singular vectors are ever used
         U, S, Vt = np.linalg.svd(J, full_matrices=False)
