@@ -131,7 +131,8 @@ def test_cli_reports_the_key_path_and_fails(tmp_path):
 
 
 def test_the_documented_complete_example_parses_and_runs(tmp_path):
-    doc = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    # the scenario-format reference (moved out of the README into docs/scenarios.md)
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
     text = doc.split("```toml\n", 1)[1].split("```", 1)[0]
     # the example documents every solver option
     from dataclasses import fields

@@ -3,6 +3,7 @@
 The public API is importable from the top level::
 
     from pinavoid import load_robot, AvoidanceSolver, SolverOptions, Sphere, Task, simulate
+    from pinavoid import Controller, Target  # closed loops
 
 Only the exception classes are imported eagerly; everything else is resolved on first use
 (PEP 562 ``__getattr__``), so ``import pinavoid`` and ``pinavoid --help`` do not load
@@ -66,6 +67,11 @@ _LAZY: dict[str, str] = {
     "SolverOptions": "solver",
     "StepDiagnostics": "solver",
     "StepResult": "solver",
+    # closed-loop control
+    "ControlDiagnostics": "controller",
+    "ControlOutput": "controller",
+    "Controller": "controller",
+    "Target": "controller",
     # simulation, runs, scenarios
     "Task": "simulate",
     "simulate": "simulate",
@@ -127,6 +133,7 @@ sys.modules[__name__].__class__ = _Package
 
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from .controller import ControlDiagnostics, Controller, ControlOutput, Target
     from .distance import DistanceReport, PairDistance, distances, min_distance
     from .obstacles import (
         Box,

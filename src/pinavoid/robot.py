@@ -113,7 +113,9 @@ class Robot:
             ``None``: the one given to :func:`load_robot`, else the example-robot-data
             robot's own.
         spec: the :func:`load_robot` arguments that rebuild this robot (``None`` when
-            built from models), stored in run files so a run can be replayed.
+            built from models), stored in run files so a run can be replayed from any
+            working directory: URDF, package-directory and SRDF paths absolute and
+            resolved, shipped and example-robot-data robots by name.
 
     Configurations ``q`` have ``nq`` entries and velocities ``nv``; they differ when the
     model has continuous joints (a cos/sin pair in ``q`` for one angle), mimic joints (no
@@ -969,10 +971,11 @@ def load_robot(
         ee_frame = defaults.ee_frame
     robot = Robot(model, collision, visual, ee_frame, capsules, q_ref, name, src)
     robot.srdf_path = srdf_path
+    # absolute, resolved paths (a run file reloads from any working directory); names as is
     robot.spec = {
-        "source": str(path) if path is not None and text not in shipped else text,
+        "source": str(path.resolve()) if path is not None and text not in shipped else text,
         "ee_frame": robot.ee_frame,
-        "package_dirs": [os.fspath(d) for d in package_dirs or []],
+        "package_dirs": [str(Path(d).resolve()) for d in package_dirs or []],
         "locked_joints": locked_spec,
         "capsules": None
         if capsules is None
@@ -984,6 +987,6 @@ def load_robot(
         "base_placement": None
         if base_placement is None
         else pin.SE3ToXYZQUAT(base_placement_se3(base_placement)).tolist(),
-        "srdf": None if srdf is None else str(srdf_path),
+        "srdf": None if srdf is None else str(srdf_path.resolve()),
     }
     return robot

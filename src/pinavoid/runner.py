@@ -27,7 +27,7 @@ from .simulate import q0_limit_violations, simulate
 from .solver import AvoidanceSolver
 from .trajectory import Trajectory, atomic_write_text, to_json
 
-__all__ = ["FIGURE_KINDS", "RunPlan", "format_table", "plan_runs", "run_scenarios"]
+__all__ = ["FIGURE_KINDS", "Progress", "RunPlan", "format_table", "plan_runs", "run_scenarios"]
 
 #: Figure files written per compared variant: ``{prefix}_{kind}.png``
 #: (:func:`pinavoid.viz.figures.scenario_figures`).
@@ -269,6 +269,57 @@ def run_scenarios(
     return summary
 
 
+class Progress:
+    r"""Progress of one run on ``stream``: a bar on a terminal, plain lines in a log.
+
+    On a terminal (``stream.isatty()``) one line is redrawn in place (``\r``) with a bar,
+    the percentage and the elapsed time; otherwise (CI logs, pipes, files) a plain line
+    is printed each time another quarter of the run is done, so logs hold no ``\r`` and
+    no long lines. Call the object with the fraction done (0..1), then :meth:`close`.
+
+    Args:
+        label: what is running (``scenario/variant``).
+        stream: where to write (default ``sys.stderr``).
+        tty: force terminal (``True``) or log (``False``) output; default
+            ``stream.isatty()``.
+        width: bar width in characters.
+    """
+
+    def __init__(self, label: str, stream=None, tty: bool | None = None, width: int = 30):
+        self.label = label
+        self.stream = sys.stderr if stream is None else stream
+        if tty is None:
+            isatty = getattr(self.stream, "isatty", None)
+            tty = bool(isatty()) if callable(isatty) else False
+        self.tty = tty
+        self.width = width
+        self._t0 = time.perf_counter()
+        self._next_quarter = 1
+        self._drawn = False
+
+    def __call__(self, frac: float) -> None:
+        """Report ``frac`` (0..1) of the run done."""
+        frac = min(max(float(frac), 0.0), 1.0)
+        elapsed = time.perf_counter() - self._t0
+        if self.tty:
+            full = int(frac * self.width)
+            bar = "#" * full + "." * (self.width - full)  # ASCII: any terminal encoding
+            self.stream.write(f"\r  {self.label:<40s} [{bar}] {elapsed:6.1f} s {frac * 100:5.1f}%")
+            self.stream.flush()
+            self._drawn = True
+        elif frac >= self._next_quarter / 4:
+            self._next_quarter = int(frac * 4) + 1
+            self.stream.write(f"  {self.label:<40s} [{elapsed:6.1f} s] {frac * 100:5.1f}%\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        """End the bar's line (terminal only)."""
+        if self.tty and self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
 def _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html) -> None:
     """Run a checked plan into its output set (staged, then committed)."""
     wall0 = time.perf_counter()
@@ -279,16 +330,7 @@ def _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html) ->
             for variant, opts in sc.variants.items():
                 label = f"{sc.name}/{variant}"
 
-                def progress(frac: float, label=label) -> None:
-                    if stream is not None:
-                        bar = "#" * int(frac * 20)
-                        print(
-                            f"\r  {label:<40s} [{bar:<20s}] {frac * 100:5.1f}%",
-                            end="",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-
+                progress = Progress(label, sys.stderr) if stream is not None else None
                 traj = simulate(
                     robot,
                     sc.task,
@@ -298,8 +340,8 @@ def _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html) ->
                     progress=progress,
                     meta={"scenario": sc.name, "variant": variant, "description": sc.description},
                 )
-                if stream is not None:
-                    print(file=sys.stderr)
+                if progress is not None:
+                    progress.close()
                 s = dict(traj.meta["summary"])
                 bad = int(s.get("nonfinite_steps") or 0)
                 if bad:

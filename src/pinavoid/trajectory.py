@@ -149,9 +149,11 @@ class Trajectory:
         """Reload the run's robot with :func:`pinavoid.load_robot`."""
         from .robot import load_robot
 
+        label = str(self.__dict__.get("path") or "<trajectory>")
         spec = self.meta.get("robot")
         if not spec:
-            raise RunFileError("<trajectory>", "records no robot spec (robot built from models)")
+            raise RunFileError(label, "records no robot spec (robot built from models)")
+        _check_robot_files(label, spec)
         return load_robot(
             spec["source"],
             ee_frame=spec.get("ee_frame"),
@@ -225,7 +227,9 @@ class Trajectory:
             ) from exc
         meta = _check_meta(label, arrays.pop("meta", None))
         series = _check_series(label, arrays, meta)
-        return cls(series, meta)
+        out = cls(series, meta)
+        out.__dict__["path"] = path.resolve()  # names the file in errors of robot()
+        return out
 
 
 #: Most members a run file may have (the series, the optional ones and ``meta``).
@@ -236,6 +240,7 @@ OPTIONAL_SERIES: dict[str, str] = {
     "ddq": "joint acceleration (dq_i - dq_{i-1}) / dt, shape (N, nv) [rad/s^2]",
     "self_clearance": "minimum link-link distance, shape (N,) [m] (inf: none checked)",
     "nonfinite": "the solver met a non-finite intermediate value at this step, shape (N,) bool",
+    "orientation_error": "pose tasks: |log3(R_ref R^T)| of the end-effector frame, shape (N,) [rad]",
 }
 
 _VECTOR3 = ("ee", "ee_ref", "point_s", "point_obstacle")
@@ -303,6 +308,37 @@ def _read_members(zf: zipfile.ZipFile, label: str) -> dict[str, np.ndarray]:
         with zf.open(info) as fh:
             out[name] = np.lib.format.read_array(fh, allow_pickle=False)
     return out
+
+
+def _check_robot_files(label: str, spec: dict) -> None:
+    """Say clearly when a file the run's robot needs has moved since the run was recorded.
+
+    Run files store absolute, resolved paths (URDF, package directories, SRDF); files
+    written by older versions may hold paths relative to the working directory of the run.
+    """
+    from .robot import known_robots, shipped_robots
+
+    src = spec.get("source", "")
+    text = src.split(":", 1)[1] if src.startswith("example-robot-data:") else src
+    is_name = text in shipped_robots() or (os.sep not in text and text in known_robots())
+    if not is_name and not os.path.isfile(src):
+        if os.path.isabs(src):
+            why = f"its robot URDF {src} no longer exists (moved or deleted since the run)"
+        else:
+            why = (
+                f"its robot URDF {src!r} is a relative path (recorded by an older pinavoid) "
+                f"that does not exist from {os.getcwd()}: run from the folder the run was "
+                "recorded in, or record it again"
+            )
+        raise RunFileError(label, why)
+    for d in spec.get("package_dirs") or []:
+        if not os.path.isdir(d):
+            raise RunFileError(
+                label, f"its robot's package directory {d} no longer exists (moved?)"
+            )
+    srdf = spec.get("srdf")
+    if srdf and not os.path.isfile(srdf):
+        raise RunFileError(label, f"its robot's SRDF {srdf} no longer exists (moved?)")
 
 
 def _check_meta(label: str, raw: np.ndarray | None) -> dict:

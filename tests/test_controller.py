@@ -1,0 +1,213 @@
+"""The closed-loop controller (pinavoid.controller): limits, feedback, sensing, clearance."""
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pinavoid
+from pinavoid import Controller, InvalidInput, SolverOptions, Sphere, Target
+
+GEN3 = Path(__file__).resolve().parent / "data" / "foreign" / "kinova_gen3"
+
+
+def _point_segment(p, a, b):
+    ab = b - a
+    s = np.clip((p - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + s * ab)))
+
+
+def _brute_clearance(robot, q, centers, radius):
+    """Plain re-implementation: capsule (segment + radius) to sphere, every pair."""
+    seg = robot.capsule_segments(q)
+    return min(
+        _point_segment(c, s[0], s[1]) - cap.radius - radius
+        for c in centers
+        for s, cap in zip(seg, robot.capsules, strict=True)
+    )
+
+
+def test_top_level_exports():
+    for name in ("Controller", "Target", "ControlOutput", "ControlDiagnostics"):
+        assert name in pinavoid.__all__
+        assert getattr(pinavoid, name) is getattr(pinavoid.controller, name)
+
+
+def test_clearance_is_the_true_minimum_beyond_d1(panda):
+    far = np.array([0.9, 0.4, 0.6])
+    ctrl = Controller(panda, "position", dt=0.01, obstacles=[Sphere(far, 0.05)])
+    out = ctrl.step(panda.q0, Target.velocity(np.zeros(3)))
+    ref = _brute_clearance(panda, panda.q0, [far], 0.05)
+    assert ref > ctrl.options.d1  # nothing within d1: the solver alone reports inf
+    assert out.diagnostics.solver.clearance == np.inf
+    assert out.diagnostics.clearance == pytest.approx(ref, abs=1e-6)
+    # sensed positions are what is measured, not the shapes' start
+    moved = far + [0.0, 0.0, 0.2]
+    out = ctrl.step(panda.q0, Target.velocity(np.zeros(3)), obstacle_positions=[moved])
+    assert out.diagnostics.clearance == pytest.approx(
+        _brute_clearance(panda, panda.q0, [moved], 0.05), abs=1e-6
+    )
+
+
+def test_no_obstacles_clearance_is_inf(panda):
+    out = Controller(panda, dt=0.01).step(panda.q0, Target.velocity(np.zeros(3)))
+    assert out.diagnostics.clearance == np.inf and out.diagnostics.closest is None
+
+
+def test_velocity_estimate_is_the_backward_difference(panda):
+    p0 = np.array([0.5, 0.1, 0.4])
+    v = np.array([0.1, -0.2, 0.05])
+    ctrl = Controller(panda, dt=0.02, obstacles=[Sphere(p0, 0.05)])
+    ctrl.step(panda.q0, Target.velocity(np.zeros(3)), t=0.0, obstacle_positions=[p0])
+    sensed = ctrl.sensed(0.02, [p0 + v * 0.02])
+    np.testing.assert_allclose(sensed.velocities(0.02), [v], atol=1e-12)
+    np.testing.assert_allclose(sensed.positions(0.02), [p0 + v * 0.02], atol=1e-12)
+    # the template is untouched
+    np.testing.assert_allclose(ctrl.obstacles.positions(0.02), [p0])
+
+
+def test_estimated_and_given_velocities_give_the_same_step(panda):
+    """An obstacle inside d1 with feed-forward: the estimate must equal the true velocity."""
+    q = panda.q0
+    elbow = panda.capsule_segments(q)[3].mean(axis=0)
+    v = np.array([0.0, 0.05, 0.0])
+    dt = 0.01
+    outs = []
+    for give in (False, True):
+        opts = SolverOptions(feedforward_time_constant=0.0)  # the sensed velocity, unfiltered
+        ctrl = Controller(panda, dt=dt, options=opts, obstacles=[Sphere(elbow, 0.05)])
+        for k in range(3):
+            p = elbow + [0.0, -(panda.capsules[3].radius + 0.07), 0.0] + v * k * dt
+            base = _brute_clearance(panda, q, [p], 0.05)
+            out = ctrl.step(
+                q,
+                Target.velocity(np.zeros(3)),
+                obstacle_positions=[p],
+                obstacle_velocities=[v] if give else None,
+            )
+        outs.append(out)
+    assert outs[0].diagnostics.solver.n_active > 0, base
+    np.testing.assert_allclose(outs[0].dq, outs[1].dq, atol=1e-12)
+
+
+def test_position_limits_hold_and_q_next_is_pin_integrate(panda):
+    ctrl = Controller(panda, dt=0.05)
+    q = panda.q0.copy()
+    lim = panda.dof_limits
+    # a velocity target the arm cannot follow for long: joints run into limits
+    for _ in range(200):
+        out = ctrl.step(q, Target.velocity([0.0, 0.0, -0.5]))
+        np.testing.assert_allclose(
+            out.q_next,
+            panda.clip_to_limits(pin.integrate(panda.model, q, out.dq * ctrl.dt)),
+            atol=1e-12,
+        )
+        q = out.q_next
+        x = q[lim.q_index[lim.bounded]]
+        assert np.all(x >= lim.lower[lim.bounded] - 1e-12)
+        assert np.all(x <= lim.upper[lim.bounded] + 1e-12)
+    assert out.diagnostics.position_clamped
+    assert np.all(np.abs(out.dq) <= panda.velocity_limits + 1e-12)
+
+
+def test_acceleration_limits_hold_up_to_a_position_limit(panda):
+    """The braking bound keeps |dq_k - dq_{k-1}| <= a dt even where a joint stops at a limit."""
+    a = 2.0
+    dt = 0.01
+    ctrl = Controller(panda, dt=dt, options=SolverOptions(max_joint_acceleration=a))
+    q = panda.q0.copy()
+    prev = np.zeros(panda.nv)
+    ctrl.state = None
+    hit = False
+    for k in range(400):
+        out = ctrl.step(q, Target.velocity([0.0, 0.0, -0.4]))
+        if k:
+            assert np.max(np.abs(out.dq - prev)) <= a * dt + 1e-9, k
+        hit |= out.diagnostics.position_clamped
+        prev, q = out.dq, out.q_next
+    assert hit  # a limit was reached
+    lim = panda.dof_limits
+    x = q[lim.q_index[lim.bounded]]
+    assert np.all(x >= lim.lower[lim.bounded] - 1e-12)
+    assert np.all(x <= lim.upper[lim.bounded] + 1e-12)
+
+
+def test_braking_bound_stops_within_the_distance():
+    """Brute force: from v = bound, braking by a*dt per tick travels at most d."""
+    for d, a, dt in [(0.3, 2.0, 0.01), (0.01, 5.0, 0.02), (1.0, 0.5, 0.001)]:
+        v = float(pinavoid.controller.braking_bound(np.array([d]), np.array([a]), dt)[0])
+        travel, s = 0.0, v
+        while s > 0:
+            travel += s * dt
+            s -= a * dt
+        assert travel <= d + 1e-9
+        assert travel + a * dt * dt > d * 0.95  # and it is not needlessly slow
+
+
+def test_position_feedback_decays_geometrically(panda):
+    """Free space, far from singularities and limits: e_{k+1} = (1 - K dt) e_k."""
+    K, dt = 2.0, 0.01
+    opts = SolverOptions(use_velocity_limits=False, self_collision=False)
+    ctrl = Controller(panda, dt=dt, options=opts)
+    q = panda.q0.copy()
+    goal = panda.ee_position(q) + np.array([0.02, -0.01, 0.015])
+    errs = []
+    for _ in range(30):
+        out = ctrl.step(q, Target.point(goal, gain=K))
+        errs.append(out.diagnostics.position_error)
+        q = out.q_next
+    ratios = np.array(errs[1:]) / np.array(errs[:-1])
+    np.testing.assert_allclose(ratios, 1 - K * dt, atol=1e-4)  # first order: O(|e| dt)
+
+
+def test_pose_feedback_reduces_orientation_error(panda):
+    K, dt = 3.0, 0.01
+    ctrl = Controller(panda, "pose", dt=dt, options=SolverOptions(self_collision=False))
+    q = panda.q0.copy()
+    M0 = panda.frame_placement(q)
+    goal = pin.SE3(pin.exp3(np.array([0.0, 0.0, 0.1])) @ M0.rotation, M0.translation)
+    out = ctrl.step(q, Target.pose(goal, gain=K))
+    assert out.diagnostics.orientation_error == pytest.approx(0.1, abs=1e-9)
+    for _ in range(100):
+        out = ctrl.step(out.q_next, Target.pose(goal, gain=K))
+    assert out.diagnostics.orientation_error < 0.1 * np.exp(-K * 1.0) * 1.5
+    assert out.diagnostics.position_error < 1e-3
+
+
+def test_continuous_joints_integrate_on_the_manifold():
+    robot = pinavoid.load_robot(
+        str(GEN3 / "GEN3-7DOF-NOVISION_FOR_URDF_ARM_V12.urdf"), package_dirs=[str(GEN3)]
+    )
+    assert robot.nq > robot.nv  # cos/sin pairs
+    ctrl = Controller(robot, dt=0.01)
+    q = robot.q0.copy()
+    for _ in range(20):
+        out = ctrl.step(q, Target.velocity([0.05, 0.0, 0.0]))
+        np.testing.assert_allclose(
+            out.q_next, pin.integrate(robot.model, q, out.dq * 0.01), atol=1e-12
+        )
+        q = out.q_next
+    # unit (cos, sin) pairs: a plain q + dq*dt would leave the circle
+    model = robot.model
+    for j in range(1, model.njoints):
+        if model.nqs[j] == 2 and model.nvs[j] == 1:
+            i = model.idx_qs[j]
+            assert np.hypot(q[i], q[i + 1]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_bad_input_is_refused(panda):
+    ctrl = Controller(panda, dt=0.01, obstacles=[Sphere([0.5, 0, 0.3], 0.05)])
+    with pytest.raises(InvalidInput, match="pose"):
+        ctrl.step(panda.q0, Target.pose(pin.SE3.Identity()))
+    with pytest.raises(InvalidInput, match="obstacle_positions"):
+        ctrl.step(panda.q0, Target.velocity(np.zeros(3)), obstacle_positions=[[0, 0]])
+    with pytest.raises(InvalidInput, match="feedforward"):
+        ctrl.step(panda.q0, Target.velocity(np.zeros(6)))
+    ctrl.step(panda.q0, Target.velocity(np.zeros(3)), t=1.0)
+    with pytest.raises(InvalidInput, match="increase"):
+        ctrl.step(panda.q0, Target.velocity(np.zeros(3)), t=1.0)
+    with pytest.raises(InvalidInput, match="gain"):
+        Target.point([0, 0, 0], gain=-1.0)
+    with pytest.raises(InvalidInput, match="task"):
+        Controller(panda, "joint")
