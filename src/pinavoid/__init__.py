@@ -2,6 +2,7 @@
 
 from .errors import (
     ConfigurationError,
+    CoreUnavailable,
     FrameNotFound,
     InvalidInput,
     OutputError,
@@ -27,6 +28,7 @@ __version__ = "0.1.0"
 __all__ = [
     "KNOWN_ARMS",
     "ConfigurationError",
+    "CoreUnavailable",
     "FrameNotFound",
     "InvalidInput",
     "LinkCapsule",

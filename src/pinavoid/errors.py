@@ -131,3 +131,19 @@ class OutputError(PinavoidError):
 
 class ViewerError(PinavoidError):
     """The Meshcat viewer could not be started or reached."""
+
+
+class CoreUnavailable(PinavoidError):
+    """The compiled core cannot be used (not built, or built against another Pinocchio).
+
+    Attributes:
+        reason: what is wrong.
+        built_against: the pin version the extension was compiled against (or ``None``).
+        runtime: the pin version installed now (or ``None``).
+    """
+
+    def __init__(self, reason: str, built_against: str | None = None, runtime: str | None = None):
+        self.reason = reason
+        self.built_against = built_against
+        self.runtime = runtime
+        super().__init__(f"pinavoid core: {reason}")

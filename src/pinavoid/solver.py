@@ -47,8 +47,10 @@ from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 
 __all__ = [
+    "BACKENDS",
     "METHODS",
     "MODES",
+    "OPTION_CHOICES",
     "TASK_KINDS",
     "AvoidanceSolver",
     "SolverOptions",
@@ -65,6 +67,19 @@ METHODS = ("dls+avoid", "pinv+avoid", "dls", "pinv")
 TASK_KINDS = {"planar": (0, 1), "position": (0, 1, 2), "pose": (0, 1, 2, 3, 4, 5)}
 #: Per-step modes reported in :class:`StepDiagnostics` (index = code stored in runs).
 MODES = ("tracking", "avoiding", "safety", "plain")
+#: The valid values of every choice option (the compiled core numbers them in this order).
+OPTION_CHOICES = {
+    "gain_mapping": ("text", "printed"),
+    "gain_profile": ("step", "smooth"),
+    "formulation": ("normal", "point"),
+    "nullspace_reference": ("J1", "pinv"),
+    "multi": ("closest", "all"),
+    "damping_law": ("linear", "quadratic"),
+    "ns_damping_law": ("linear", "quadratic"),
+    "geometry": ("capsule", "mesh"),
+}
+#: Step implementations: the compiled core (default where the options allow) and numpy.
+BACKENDS = ("core", "python")
 
 
 @dataclass(frozen=True)
@@ -141,18 +156,7 @@ class SolverOptions:
     rank_tol: float = 1e-10
 
     def __post_init__(self):
-        choices = {
-            "method": METHODS,
-            "gain_mapping": ("text", "printed"),
-            "gain_profile": ("step", "smooth"),
-            "formulation": ("normal", "point"),
-            "nullspace_reference": ("J1", "pinv"),
-            "multi": ("closest", "all"),
-            "damping_law": ("linear", "quadratic"),
-            "ns_damping_law": ("linear", "quadratic"),
-            "geometry": ("capsule", "mesh"),
-        }
-        for name, valid in choices.items():
+        for name, valid in {"method": METHODS, **OPTION_CHOICES}.items():
             if getattr(self, name) not in valid:
                 raise InvalidInput(
                     f"options.{name}", f"expected one of {list(valid)}, got {getattr(self, name)!r}"
@@ -373,9 +377,19 @@ class AvoidanceSolver:
             ``"pose"`` (6-D twist of the end-effector frame: linear velocity of its origin
             and angular velocity, both in world axes).
         options: a :class:`SolverOptions` (defaults if omitted).
+        backend: ``"core"`` (default: the compiled step, :mod:`pinavoid._core`; options it
+            does not implement, ``geometry="mesh"`` and ``formulation="point"``, run the
+            Python step) or ``"python"`` (the numpy step, the readable reference).
+            :attr:`backend` tells which one runs.
     """
 
-    def __init__(self, robot: Robot, task: str = "position", options: SolverOptions | None = None):
+    def __init__(
+        self,
+        robot: Robot,
+        task: str = "position",
+        options: SolverOptions | None = None,
+        backend: str = "core",
+    ):
         if task not in TASK_KINDS:
             raise InvalidInput("task", f"expected one of {list(TASK_KINDS)}, got {task!r}")
         self.robot = robot
@@ -401,6 +415,18 @@ class AvoidanceSolver:
         self.velocity_limits = limits
         self._has_limits = bool(np.any(np.isfinite(limits)))
         self._q_lo, self._q_hi = robot.position_limits
+        if backend not in BACKENDS:
+            raise InvalidInput("backend", f"expected one of {list(BACKENDS)}, got {backend!r}")
+        self._core = None
+        self.backend = "python"
+        self.fallback_reason: str | None = None
+        if backend == "core":
+            from ._core.step import CoreStep, unsupported  # loads the extension
+
+            self.fallback_reason = unsupported(self.options, robot)
+            if self.fallback_reason is None:
+                self._core = CoreStep(self)
+                self.backend = "core"
 
     @property
     def task_dim(self) -> int:
@@ -476,6 +502,15 @@ class AvoidanceSolver:
         return w @ Jj
 
     def _step(self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float) -> StepResult:
+        """The step on validated inputs, by the backend in use."""
+        if self._core is not None:
+            return self._core.step(q, xdot, obs, t)
+        return self._step_python(q, xdot, obs, t)
+
+    def _step_python(
+        self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float
+    ) -> StepResult:
+        """The numpy step (the reference of the compiled one)."""
         o = self.options
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)

@@ -1,0 +1,532 @@
+// pinavoid core: the avoidance step on Pinocchio and Coal (see README.md beside this file).
+//
+// Pinocchio's style: a const AvoidanceModel (capsules, task rows, options, limits) built once,
+// an AvoidanceData workspace made from it (every buffer preallocated), Obstacles set when the
+// obstacle list changes, and one step() templated on the Pinocchio model that only reads the
+// model and writes the data and workspace.  Semantics: pinavoid/solver.py (the reference).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Dense>
+#include <Eigen/SVD>
+
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+
+#include <coal/distance.h>
+#include <coal/shape/geometric_shapes.h>
+
+namespace pinavoid {
+
+using Eigen::Index;
+using Mat = Eigen::MatrixXd;
+using Vec = Eigen::VectorXd;
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+
+// ------------------------------------------------------------------ options
+// Each choice is an enum whose values are the positions in solver.py's choice tuples, so a
+// new law is one more enum value and one more case in the function that applies it.
+enum class Method { DlsAvoid = 0, PinvAvoid = 1, Dls = 2, Pinv = 3 };
+enum class GainMapping { Text = 0, Printed = 1 };
+enum class GainProfile { Step = 0, Smooth = 1 };
+enum class NullspaceReference { J1 = 0, Pinv = 1 };
+enum class Multi { Closest = 0, All = 1 };
+enum class DampingLaw { Linear = 0, Quadratic = 1 };
+
+struct Options {
+  Method method = Method::DlsAvoid;
+  double d1 = 0.03, d2 = 0.015, gain_a = 1.0, gain_b = 1.0;
+  GainMapping gain_mapping = GainMapping::Text;
+  GainProfile gain_profile = GainProfile::Step;
+  double escape_speed = 0.05;
+  bool obstacle_feedforward = true;
+  NullspaceReference nullspace_reference = NullspaceReference::J1;
+  Multi multi = Multi::Closest;
+  double sigma0 = 0.04, c0 = 0.04;
+  DampingLaw damping_law = DampingLaw::Linear;
+  double ns_sigma0 = 0.02, ns_c0 = 0.02;
+  DampingLaw ns_damping_law = DampingLaw::Quadratic;
+  bool safety = false;  // safety_distance is not None
+  double safety_distance = 0.0;
+  bool joint_limits = false;  // joint_limit_margin is not None
+  double joint_limit_margin = 0.1, joint_limit_gain = 0.5;
+  double rank_tol = 1e-10;
+
+  bool avoids() const { return method == Method::DlsAvoid || method == Method::PinvAvoid; }
+  bool damps() const { return method == Method::DlsAvoid || method == Method::Dls; }
+  double activation_distance() const { return std::max(d1, d2); }
+};
+
+// ------------------------------------------------------------------ model
+struct LinkCapsule {
+  int joint_id = 0;  // Pinocchio joint moving the link
+  int frame_id = 0;  // the link's frame (for the witness point in link coordinates)
+  Mat3 rotation_in_joint = Mat3::Identity();  // column 2 = capsule axis
+  Vec3 center_in_joint = Vec3::Zero();
+  double half_length = 0.0, radius = 0.0;
+  std::shared_ptr<coal::Capsule> geometry;
+};
+
+/// What the step needs besides the Pinocchio model; const during a step.
+struct AvoidanceModel {
+  int nv = 0;
+  int ee_frame_id = 0;
+  int task_dim = 3;  // the first task_dim rows of the LOCAL_WORLD_ALIGNED frame Jacobian
+  std::vector<LinkCapsule> capsules;
+  Vec velocity_limits;  // (nv,), +inf where none
+  bool has_velocity_limits = false;
+  Vec q_lower, q_upper;  // (nv,) position limits (joint-limit push)
+  Options options;
+};
+
+/// The obstacles, as Coal shapes with their fixed rotation and bounding radius.
+struct Obstacles {
+  std::vector<std::shared_ptr<coal::ShapeBase>> geometries;
+  std::vector<Mat3> rotations;
+  Vec bounding_radii;
+  Index size() const { return static_cast<Index>(geometries.size()); }
+};
+
+/// One link-obstacle pair within range (the fields of PairDistance).
+struct Pair {
+  double distance = 0.0;
+  int link_index = -1, obstacle_index = -1;
+  Vec3 point_link, point_obstacle, normal;
+};
+
+// ------------------------------------------------------------------ diagnostics layout
+// The step writes these slots of a preallocated (DIAG_SIZE,) array.
+enum Diag : int {
+  kSigmaMin = 0, kDamping, kGainA, kGainB, kMode, kClearance, kNActive, kScale, kNsSigmaMin,
+  kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
+  kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
+  kObstacleVelocity = 26, kNarrowPhase = 29, kDiagSize = 30
+};
+enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
+
+// ------------------------------------------------------------------ pieces (solver.py)
+inline double damping(double sigma_min, double sigma0, double c0, DampingLaw law) {
+  if (sigma_min >= sigma0) return 0.0;
+  const double ratio = 1.0 - std::max(sigma_min, 0.0) / sigma0;
+  switch (law) {
+    case DampingLaw::Linear: return c0 * c0 * ratio;
+    case DampingLaw::Quadratic: return c0 * c0 * (ratio * ratio);
+  }
+  return 0.0;
+}
+
+inline double smoothstep(double x) {
+  x = std::min(std::max(x, 0.0), 1.0);
+  return x * x * (3.0 - 2.0 * x);
+}
+
+inline void gains(double d, const Options& o, double& a, double& b) {
+  const bool text = o.gain_mapping == GainMapping::Text;
+  const double d_a = text ? o.d1 : o.d2, d_b = text ? o.d2 : o.d1;
+  if (o.gain_profile == GainProfile::Step) {
+    a = d < d_a ? o.gain_a : 0.0;
+    b = d < d_b ? o.gain_b : 0.0;
+    return;
+  }
+  const double inner = std::min(d_a, d_b);
+  a = d_a > inner ? o.gain_a * smoothstep((d_a - d) / std::max(d_a - inner, 1e-12))
+                  : o.gain_a * smoothstep((d_a - d) / d_a);
+  b = o.gain_b * smoothstep((d_b - d) / d_b);
+}
+
+/// Joint-limit push (limits.joint_limit_velocity), written into v; true if any entry != 0.
+inline bool joint_limit_velocity(const Vec& q, const Vec& lo, const Vec& hi, double margin,
+                                 double gain, Vec& v) {
+  bool any = false;
+  for (Index i = 0; i < q.size(); ++i) {
+    const double range = hi[i] - lo[i];
+    double m = std::min(margin, std::isfinite(range) ? 0.5 * range : margin);
+    if (!(m > 0)) m = 1.0;
+    double s_lo = 0.0, s_hi = 0.0;
+    if (std::isfinite(lo[i])) s_lo = std::min(std::max((m - (q[i] - lo[i])) / m, 0.0), 1.0);
+    if (std::isfinite(hi[i])) s_hi = std::min(std::max((m - (hi[i] - q[i])) / m, 0.0), 1.0);
+    v[i] = gain * (s_lo * s_lo - s_hi * s_hi);
+    any = any || v[i] != 0.0;
+  }
+  return any;
+}
+
+/// Thin SVDs of every row count met so far (created once per size, reused afterwards).
+class SvdPool {
+ public:
+  explicit SvdPool(Index cols = 0) : cols_(cols) {}
+  Eigen::JacobiSVD<Mat>& get(Index rows) {
+    if (static_cast<Index>(pool_.size()) <= rows) pool_.resize(rows + 1);
+    if (!pool_[rows])
+      pool_[rows] = std::make_unique<Eigen::JacobiSVD<Mat>>(rows, cols_,
+                                                            Eigen::ComputeThinU | Eigen::ComputeThinV);
+    return *pool_[rows];
+  }
+
+ private:
+  Index cols_;
+  std::vector<std::unique_ptr<Eigen::JacobiSVD<Mat>>> pool_;
+};
+
+// ------------------------------------------------------------------ workspace
+/// Every buffer of the step, sized from the model (and the obstacle count, see reserve()).
+struct AvoidanceData {
+  explicit AvoidanceData(const AvoidanceModel& am)
+      : J6(6, am.nv), Jj(6, am.nv), J(am.task_dim, am.nv), JP(am.task_dim, am.nv),
+        svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
+        svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
+        dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
+        dq_t(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
+    const Index k = std::min<Index>(am.task_dim, am.nv);
+    S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
+    centers.resize(am.capsules.size());
+    rotations.resize(am.capsules.size());
+    reserve(am, 1);
+  }
+  /// Size the pair buffers for K obstacles (outside the step: allocates).
+  void reserve(const AvoidanceModel& am, Index n_obstacles) {
+    const Index n_pairs = std::max<Index>(1, static_cast<Index>(am.capsules.size()) * n_obstacles);
+    pairs.reserve(n_pairs); cand_link.reserve(n_pairs); cand_obs.reserve(n_pairs);
+    N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv);
+    target.resize(n_pairs); weight.resize(n_pairs); e.resize(n_pairs); ref.resize(n_pairs);
+    order.reserve(n_pairs);
+  }
+
+  Mat J6, Jj, J, JP;
+  Eigen::JacobiSVD<Mat> svd_task;
+  SvdPool svd_pool;
+  Vec S, f, finv, utx;
+  Mat eye, P, PN;
+  Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, coef, qbuf, e_task;
+  std::vector<Vec3> centers;
+  std::vector<Mat3> rotations;
+  std::vector<int> cand_link, cand_obs;
+  std::vector<Pair> pairs;
+  std::vector<int> order;
+  Mat N, M;
+  Vec target, weight, e, ref;
+  coal::DistanceRequest request;
+  coal::DistanceResult result, best;
+  int n_narrow = 0;
+};
+
+// ------------------------------------------------------------------ internals
+namespace internal {
+
+/// M^+_lambda e with singular-value-wise damping (solver.damped_inverse_apply) into x;
+/// returns the smallest singular value of M.  `coef` is scratch of size >= min(k, n).
+template <typename MatM, typename VecE>
+double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::MatrixBase<VecE>& e,
+                            double sigma0, double c0, DampingLaw law, SvdPool& pool, Vec& coef,
+                            Vec& x) {
+  const Index k = M.rows();
+  if (k == 1) {
+    const double s2 = M.row(0).squaredNorm();
+    const double s = std::sqrt(s2);
+    const double denom = s2 + damping(s, sigma0, c0, law);
+    if (denom <= 1e-300) {
+      x.setZero();
+      return s;
+    }
+    x.noalias() = M.row(0).transpose() * (e[0] / denom);
+    return s;
+  }
+  auto& svd = pool.get(k);
+  svd.compute(M);
+  const auto& S = svd.singularValues();
+  const Index r = S.size();
+  auto c = coef.head(r);
+  c.noalias() = svd.matrixU().transpose() * e;
+  for (Index i = 0; i < r; ++i) {
+    const double s = S[i];
+    const double denom = s * s + damping(s, sigma0, c0, law);
+    c[i] *= denom > 1e-300 ? s / denom : 0.0;
+  }
+  x.noalias() = svd.matrixV() * c;
+  return r ? S[r - 1] : 0.0;
+}
+
+inline Vec3 fallback_normal(const Vec3& axis) {
+  const Vec3 helper = std::abs(axis[2]) < 0.9 ? Vec3(0, 0, 1) : Vec3(1, 0, 0);
+  const Vec3 n = axis.cross(helper);
+  return n / n.norm();
+}
+
+/// Coal's distance of capsule `l` and obstacle `k` into `res` (solver's screen: one query).
+inline double query(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles& obs, int l, int k,
+                    const Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>& pos,
+                    coal::DistanceResult& res) {
+  const coal::Transform3s T_link(ad.rotations[l], ad.centers[l]);
+  const coal::Transform3s T_obs(obs.rotations[k], Vec3(pos.row(k).transpose()));
+  res.clear();
+  ++ad.n_narrow;
+  return coal::distance(am.capsules[l].geometry.get(), T_link, obs.geometries[k].get(), T_obs,
+                        ad.request, res);
+}
+
+inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::DistanceResult& res,
+                   Pair& p) {
+  p.distance = d;
+  p.link_index = l;
+  p.obstacle_index = k;
+  p.point_link = res.nearest_points[0];
+  p.point_obstacle = res.nearest_points[1];
+  Vec3 n = -res.normal;
+  const double nn = std::sqrt(n.dot(n));
+  if (!(nn > 1e-9 && std::isfinite(nn))) {
+    const Vec3 diff = p.point_link - p.point_obstacle;
+    const double nd = diff.norm();
+    n = nd > 1e-9 ? Vec3(diff / nd) : fallback_normal(ad.rotations[l].col(2));
+  } else {
+    n /= nn;
+  }
+  p.normal = n;
+}
+
+}  // namespace internal
+
+// ------------------------------------------------------------------ the step
+using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>;
+
+/// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
+///
+/// Computes the joint Jacobians and frame placements of q into `data`, the task Jacobian of
+/// the end-effector frame, its SVD and adaptive DLS (eq. 17), the link-frame screen and Coal's
+/// narrow phase against `obs` placed at `pos` (velocities `vel`), the null-space avoidance
+/// term on the normal rows, the safety-priority variant, and the joint speed limits.
+template <typename Scalar, int Opt, template <typename, int> class JointCollectionTpl,
+          typename ConfigVectorType, typename TaskVectorType>
+void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
+          pinocchio::DataTpl<Scalar, Opt, JointCollectionTpl>& data, const AvoidanceModel& am,
+          AvoidanceData& ad, const Eigen::MatrixBase<ConfigVectorType>& q,
+          const Eigen::MatrixBase<TaskVectorType>& xdot, const Obstacles& obs, const PosRef& pos,
+          const PosRef& vel, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+  const Options& o = am.options;
+  const Index m = am.task_dim, n = am.nv;
+  ad.n_narrow = 0;
+  pinocchio::computeJointJacobians(model, data, q);
+  pinocchio::updateFramePlacements(model, data);
+  ad.J6.setZero();
+  pinocchio::getFrameJacobian(model, data, am.ee_frame_id, pinocchio::LOCAL_WORLD_ALIGNED, ad.J6);
+  ad.J = ad.J6.topRows(m);
+
+  // ---- SVD and adaptive DLS
+  ad.svd_task.compute(ad.J);
+  ad.S = ad.svd_task.singularValues();
+  const auto& U = ad.svd_task.matrixU();
+  const auto& V = ad.svd_task.matrixV();
+  const Index k = ad.S.size();
+  const double sigma_min = m <= n ? ad.S[k - 1] : 0.0;
+  const double smax = k ? ad.S[0] : 0.0;
+  const double tol = o.rank_tol * std::max(1.0, smax);
+  Index rank = 0;
+  for (Index i = 0; i < k; ++i) rank += ad.S[i] > tol;
+  ad.utx.noalias() = U.transpose() * xdot;
+  const double c2 = o.damps() ? damping(sigma_min, o.sigma0, o.c0, o.damping_law) : 0.0;
+  for (Index i = 0; i < k; ++i) {
+    const double s = ad.S[i];
+    ad.finv[i] = s > tol ? 1.0 / s : 0.0;
+    ad.f[i] = c2 > 0 ? s / (s * s + c2) : ad.finv[i];
+  }
+  ad.tmp.head(k) = ad.f.cwiseProduct(ad.utx);
+  ad.dq_task.noalias() = V * ad.tmp.head(k);
+  const auto Vr = V.leftCols(rank);
+  if (o.joint_limits && o.method != Method::Pinv && q.size() == n) {
+    ad.qbuf = q;  // (nq == nv: revolute/prismatic arms, as limits.py assumes)
+    if (joint_limit_velocity(ad.qbuf, am.q_lower, am.q_upper, o.joint_limit_margin,
+                             o.joint_limit_gain, ad.v_lim)) {
+      ad.tmp.head(rank).noalias() = Vr.transpose() * ad.v_lim;
+      ad.dq_task += ad.v_lim - Vr * ad.tmp.head(rank);
+    }
+  }
+
+  double a0 = 0.0, b0 = 0.0, clearance = std::numeric_limits<double>::infinity();
+  double ns_sigma = std::numeric_limits<double>::quiet_NaN();
+  int mode = o.method == Method::Pinv ? kPlain : kTracking;
+  int n_active = 0;
+  const Pair* closest = nullptr;
+  ad.dq = ad.dq_task;
+  ad.pairs.clear();
+
+  if (o.avoids() && !am.capsules.empty() && obs.size() > 0) {
+    // ---- the link-frame screen (paper eqs. 1-3) and Coal's narrow phase
+    const double within = o.activation_distance();
+    const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
+    for (int l = 0; l < L; ++l) {
+      const LinkCapsule& c = am.capsules[l];
+      const auto& oMi = data.oMi[c.joint_id];
+      ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+      ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+      ad.centers[l] += oMi.translation();
+    }
+    ad.cand_link.clear();
+    ad.cand_obs.clear();
+    for (int l = 0; l < L; ++l) {
+      const LinkCapsule& c = am.capsules[l];
+      for (int kk = 0; kk < K; ++kk) {
+        const Vec3 ol = ad.rotations[l].transpose() * (pos.row(kk).transpose() - ad.centers[l]);
+        const double reach = c.radius + obs.bounding_radii[kk] + within;
+        if (std::abs(ol[2]) <= c.half_length + reach && ol[0] * ol[0] + ol[1] * ol[1] <= reach * reach) {
+          ad.cand_link.push_back(l);
+          ad.cand_obs.push_back(kk);
+        }
+      }
+    }
+    if (o.multi == Multi::Closest) {
+      double best_d = std::numeric_limits<double>::infinity();
+      int best = -1;
+      for (size_t i = 0; i < ad.cand_link.size(); ++i) {
+        const double d = internal::query(am, ad, obs, ad.cand_link[i], ad.cand_obs[i], pos, ad.result);
+        if (d < best_d) {
+          best_d = d;
+          best = static_cast<int>(i);
+          std::swap(ad.result, ad.best);
+        }
+      }
+      if (best >= 0 && best_d <= within) {
+        ad.pairs.emplace_back();
+        internal::record(ad, ad.cand_link[best], ad.cand_obs[best], best_d, ad.best, ad.pairs.back());
+      }
+    } else {
+      for (size_t i = 0; i < ad.cand_link.size(); ++i) {
+        const double d = internal::query(am, ad, obs, ad.cand_link[i], ad.cand_obs[i], pos, ad.result);
+        if (d <= within) {
+          ad.pairs.emplace_back();
+          internal::record(ad, ad.cand_link[i], ad.cand_obs[i], d, ad.result, ad.pairs.back());
+        }
+      }
+      std::stable_sort(ad.pairs.begin(), ad.pairs.end(),
+                       [](const Pair& x, const Pair& y) { return x.distance < y.distance; });
+    }
+
+    if (!ad.pairs.empty()) {
+      closest = &ad.pairs.front();
+      clearance = closest->distance;
+      gains(clearance, o, a0, b0);
+      // ---- the normal rows n^T J_S = (n; r x n)^T J_joint
+      Index rows = 0;
+      double a_max = 0.0, a_min = std::numeric_limits<double>::infinity();
+      for (const Pair& p : ad.pairs) {
+        double a, b;
+        gains(p.distance, o, a, b);
+        if (a <= 0.0) continue;
+        double speed = b * o.escape_speed;
+        if (o.obstacle_feedforward)
+          speed += std::max(vel.row(p.obstacle_index).dot(p.normal.transpose()), 0.0);
+        const int jid = am.capsules[p.link_index].joint_id;
+        ad.Jj.setZero();
+        pinocchio::getJointJacobian(model, data, jid, pinocchio::LOCAL_WORLD_ALIGNED, ad.Jj);
+        const Vec3 r = p.point_link - data.oMi[jid].translation();
+        Eigen::Matrix<double, 6, 1> w;
+        w << p.normal, r.cross(p.normal);
+        ad.N.row(rows).noalias() = w.transpose() * ad.Jj;
+        ad.target[rows] = speed;
+        ad.weight[rows] = a;
+        a_max = std::max(a_max, a);
+        a_min = std::min(a_min, a);
+        ++rows;
+      }
+      n_active = static_cast<int>(rows);
+      if (rows > 0) {
+        const auto N = ad.N.topRows(rows);
+        const auto target = ad.target.head(rows);
+        if (o.safety && clearance < o.safety_distance) {
+          // ---- safety priority: avoidance first, the task in the null space of the rows
+          internal::damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                         ad.svd_pool, ad.coef, ad.dq_avoid);
+          auto& svdN = ad.svd_pool.get(rows);
+          svdN.compute(N);
+          const auto& SN = svdN.singularValues();
+          const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
+          Index rN = 0;
+          for (Index i = 0; i < SN.size(); ++i) rN += SN[i] > tolN;
+          ad.PN = ad.eye;
+          ad.PN.noalias() -= svdN.matrixV().leftCols(rN) * svdN.matrixV().leftCols(rN).transpose();
+          ad.JP.noalias() = ad.J * ad.PN;
+          ad.e_task = xdot;
+          ad.e_task.noalias() -= ad.J * ad.dq_avoid;
+          internal::damped_inverse_apply(ad.JP, ad.e_task, o.sigma0, o.c0, o.damping_law,
+                                         ad.svd_pool, ad.coef, ad.dq_t);
+          ad.dq = ad.dq_avoid;
+          ad.dq.noalias() += ad.PN * ad.dq_t;
+          mode = kSafety;
+        } else {
+          // ---- null-space avoidance: dq = dq_task + a [N P]^+_lambda (target - ref)
+          ad.P = ad.eye;
+          ad.P.noalias() -= Vr * Vr.transpose();
+          auto ref = ad.ref.head(rows);
+          if (o.nullspace_reference == NullspaceReference::J1) {
+            ref.noalias() = N * ad.dq_task;
+          } else {
+            ad.tmp.head(k) = ad.finv.cwiseProduct(ad.utx);
+            ad.h.noalias() = V * ad.tmp.head(k);
+            ref.noalias() = N * ad.h;
+          }
+          auto M = ad.M.topRows(rows);
+          M.noalias() = N * ad.P;
+          auto e = ad.e.head(rows);
+          e = target - ref;
+          if (a_min < a_max) {
+            for (Index i = 0; i < rows; ++i) {
+              const double sw = std::sqrt(ad.weight[i] / a_max);
+              M.row(i) *= sw;
+              e[i] *= sw;
+            }
+          }
+          ns_sigma = internal::damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                                    ad.svd_pool, ad.coef, ad.h);
+          ad.dq.noalias() += a_max * (ad.P * ad.h);
+          mode = kAvoiding;
+        }
+      }
+    }
+  }
+
+  // ---- joint speed limits by uniform scaling (never a non-finite velocity)
+  double scale = 1.0;
+  if (!ad.dq.allFinite()) ad.dq.setZero();
+  if (am.has_velocity_limits) {
+    const double ratio = (ad.dq.cwiseAbs().cwiseQuotient(am.velocity_limits)).maxCoeff();
+    if (ratio > 1.0) {
+      ad.dq /= ratio;
+      scale = 1.0 / ratio;
+    }
+  }
+  dq_out = ad.dq;
+
+  // ---- diagnostics
+  diag.setConstant(std::numeric_limits<double>::quiet_NaN());
+  diag[kSigmaMin] = sigma_min;
+  diag[kDamping] = c2;
+  diag[kGainA] = a0;
+  diag[kGainB] = b0;
+  diag[kMode] = mode;
+  diag[kClearance] = clearance;
+  diag[kNActive] = n_active;
+  diag[kScale] = scale;
+  diag[kNsSigmaMin] = ns_sigma;
+  diag[kHasClosest] = closest != nullptr;
+  diag[kNarrowPhase] = ad.n_narrow;
+  if (closest) {
+    const LinkCapsule& c = am.capsules[closest->link_index];
+    diag[kDistance] = closest->distance;
+    diag[kLinkIndex] = closest->link_index;
+    diag[kJointId] = c.joint_id;
+    diag[kObstacleIndex] = closest->obstacle_index;
+    diag.segment<3>(kPointLink) = closest->point_link;
+    diag.segment<3>(kPointLinkLocal) = data.oMf[c.frame_id].actInv(closest->point_link);
+    diag.segment<3>(kPointObstacle) = closest->point_obstacle;
+    diag.segment<3>(kNormal) = closest->normal;
+    diag.segment<3>(kObstacleVelocity) = vel.row(closest->obstacle_index).transpose();
+  }
+}
+
+}  // namespace pinavoid

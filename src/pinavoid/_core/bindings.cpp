@@ -1,0 +1,185 @@
+// pinavoid._core._ext: nanobind module around avoidance.hpp (the only translation unit).
+//
+// The Pinocchio model and data are the user's Python pin.Model / pin.Data (Boost.Python
+// objects): boost::python::extract gives references to the C++ objects, no copy.
+#include "avoidance.hpp"
+
+#include <boost/python.hpp>
+
+#include <nanobind/eigen/dense.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+
+namespace nb = nanobind;
+namespace bp = boost::python;
+using namespace nb::literals;
+
+namespace pinavoid {
+
+template <typename T>
+T& extract_boost(nb::handle h, const char* what) {
+  bp::object o{bp::handle<>(bp::borrowed(h.ptr()))};
+  bp::extract<T&> ex(o);
+  if (!ex.check())
+    throw nb::type_error((std::string("expected a ") + what + ", got " +
+                          nb::cast<std::string>(nb::str(h.type())))
+                             .c_str());
+  return ex();
+}
+
+using RowX3 = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+using RowX9 = Eigen::Matrix<double, Eigen::Dynamic, 9, Eigen::RowMajor>;
+
+Options options_from_dict(const nb::dict& d) {
+  Options o;
+  auto num = [&](const char* key, double& v) {
+    if (d.contains(key)) v = nb::cast<double>(d[key]);
+  };
+  auto flag = [&](const char* key, bool& v) {
+    if (d.contains(key)) v = nb::cast<bool>(d[key]);
+  };
+  auto choice = [&](const char* key, auto& v) {
+    using E = std::remove_reference_t<decltype(v)>;
+    if (d.contains(key)) v = static_cast<E>(nb::cast<int>(d[key]));
+  };
+  choice("method", o.method);
+  num("d1", o.d1);
+  num("d2", o.d2);
+  num("gain_a", o.gain_a);
+  num("gain_b", o.gain_b);
+  choice("gain_mapping", o.gain_mapping);
+  choice("gain_profile", o.gain_profile);
+  num("escape_speed", o.escape_speed);
+  flag("obstacle_feedforward", o.obstacle_feedforward);
+  choice("nullspace_reference", o.nullspace_reference);
+  choice("multi", o.multi);
+  num("sigma0", o.sigma0);
+  num("c0", o.c0);
+  choice("damping_law", o.damping_law);
+  num("ns_sigma0", o.ns_sigma0);
+  num("ns_c0", o.ns_c0);
+  choice("ns_damping_law", o.ns_damping_law);
+  flag("safety", o.safety);
+  num("safety_distance", o.safety_distance);
+  flag("joint_limits", o.joint_limits);
+  num("joint_limit_margin", o.joint_limit_margin);
+  num("joint_limit_gain", o.joint_limit_gain);
+  num("rank_tol", o.rank_tol);
+  return o;
+}
+
+/// One solver's compiled state: the shared Pinocchio model/data, the avoidance model, the
+/// workspace and the current obstacles.
+class Core {
+ public:
+  Core(nb::handle model, nb::handle data, int ee_frame_id, int task_dim,
+       const Eigen::VectorXi& joint_ids, const Eigen::VectorXi& frame_ids,
+       const Eigen::Ref<const RowX9>& rot_in_joint, const Eigen::Ref<const RowX3>& center_in_joint,
+       const Vec& half_length, const Vec& radius, const Vec& velocity_limits, const Vec& q_lower,
+       const Vec& q_upper, const nb::dict& options)
+      : model_obj_(nb::borrow(model)), data_obj_(nb::borrow(data)),
+        model_(extract_boost<pinocchio::Model>(model, "pinocchio.Model")),
+        data_(extract_boost<pinocchio::Data>(data, "pinocchio.Data")) {
+    am_.nv = model_.nv;
+    am_.ee_frame_id = ee_frame_id;
+    am_.task_dim = task_dim;
+    if (ee_frame_id < 0 || ee_frame_id >= model_.nframes)
+      throw nb::value_error("ee_frame_id out of range");
+    if (task_dim < 1 || task_dim > 6) throw nb::value_error("task_dim must be in 1..6");
+    const Index L = joint_ids.size();
+    if (frame_ids.size() != L || rot_in_joint.rows() != L || center_in_joint.rows() != L ||
+        half_length.size() != L || radius.size() != L)
+      throw nb::value_error("capsule arrays must have one row per capsule");
+    for (Index l = 0; l < L; ++l) {
+      LinkCapsule c;
+      c.joint_id = joint_ids[l];
+      c.frame_id = frame_ids[l];
+      if (c.joint_id < 0 || c.joint_id >= model_.njoints || c.frame_id < 0 ||
+          c.frame_id >= model_.nframes)
+        throw nb::value_error("capsule joint or frame id out of range");
+      c.rotation_in_joint = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+          rot_in_joint.row(l).data());
+      c.center_in_joint = center_in_joint.row(l).transpose();
+      c.half_length = half_length[l];
+      c.radius = radius[l];
+      c.geometry = std::make_shared<coal::Capsule>(c.radius, 2.0 * c.half_length);
+      am_.capsules.push_back(c);
+    }
+    if (velocity_limits.size() != am_.nv || q_lower.size() != am_.nv || q_upper.size() != am_.nv)
+      throw nb::value_error("limit vectors must have size nv");
+    am_.velocity_limits = velocity_limits;
+    am_.has_velocity_limits = velocity_limits.array().isFinite().any();
+    am_.q_lower = q_lower;
+    am_.q_upper = q_upper;
+    am_.options = options_from_dict(options);
+    ad_ = std::make_unique<AvoidanceData>(am_);
+  }
+
+  /// Obstacles: kind 0 sphere (radius), 1 capsule (radius, length), 2 box (size x, y, z).
+  void set_obstacles(const Eigen::VectorXi& kinds, const Eigen::Ref<const RowX3>& params,
+                     const Eigen::Ref<const RowX9>& rotations, const Vec& bounding_radii) {
+    const Index K = kinds.size();
+    if (params.rows() != K || rotations.rows() != K || bounding_radii.size() != K)
+      throw nb::value_error("obstacle arrays must have one row per obstacle");
+    Obstacles obs;
+    for (Index k = 0; k < K; ++k) {
+      const auto p = params.row(k);
+      switch (kinds[k]) {
+        case 0: obs.geometries.push_back(std::make_shared<coal::Sphere>(p[0])); break;
+        case 1: obs.geometries.push_back(std::make_shared<coal::Capsule>(p[0], p[1])); break;
+        case 2: obs.geometries.push_back(std::make_shared<coal::Box>(p[0], p[1], p[2])); break;
+        default: throw nb::value_error("obstacle kind must be 0 (sphere), 1 (capsule) or 2 (box)");
+      }
+      obs.rotations.push_back(
+          Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rotations.row(k).data()));
+    }
+    obs.bounding_radii = bounding_radii;
+    obs_ = std::move(obs);
+    ad_->reserve(am_, K);
+  }
+
+  void step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
+            const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
+            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+    if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+      throw nb::value_error("step: wrong array sizes");
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
+  }
+
+  int nv() const { return am_.nv; }
+  Index n_obstacles() const { return obs_.size(); }
+
+ private:
+  nb::object model_obj_, data_obj_;  // keep the Python objects (and so the C++ ones) alive
+  const pinocchio::Model& model_;
+  pinocchio::Data& data_;
+  AvoidanceModel am_;
+  std::unique_ptr<AvoidanceData> ad_;
+  Obstacles obs_;
+};
+
+}  // namespace pinavoid
+
+NB_MODULE(_ext, m) {
+  using pinavoid::Core;
+  m.doc() = "pinavoid's compiled avoidance step (see pinavoid/_core/README.md)";
+  m.attr("PIN_VERSION") = PINAVOID_PIN_VERSION;
+  m.attr("DIAG_SIZE") = static_cast<int>(pinavoid::kDiagSize);
+  nb::class_<Core>(m, "Core")
+      .def(nb::init<nb::handle, nb::handle, int, int, const Eigen::VectorXi&,
+                    const Eigen::VectorXi&, const Eigen::Ref<const pinavoid::RowX9>&,
+                    const Eigen::Ref<const pinavoid::RowX3>&, const pinavoid::Vec&,
+                    const pinavoid::Vec&, const pinavoid::Vec&, const pinavoid::Vec&,
+                    const pinavoid::Vec&, const nb::dict&>(),
+           "model"_a, "data"_a, "ee_frame_id"_a, "task_dim"_a, "joint_ids"_a, "frame_ids"_a,
+           "rot_in_joint"_a, "center_in_joint"_a, "half_length"_a, "radius"_a,
+           "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
+      .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
+           "bounding_radii"_a)
+      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "dq_out"_a.noconvert(),
+           "diag"_a.noconvert())
+      .def_prop_ro("nv", &Core::nv)
+      .def_prop_ro("n_obstacles", &Core::n_obstacles);
+}

@@ -1,0 +1,144 @@
+"""Adapter between :class:`~pinavoid.solver.AvoidanceSolver` and the compiled step.
+
+:class:`CoreStep` packs the robot's capsules, the options and the limits into one
+``_ext.Core`` (which holds references to the solver's own ``pin.Model`` / ``pin.Data``),
+re-packs the obstacles only when the obstacle list changes, and turns the preallocated
+diagnostics array into the same :class:`~pinavoid.solver.StepDiagnostics` the Python step
+returns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..distance import PairDistance
+from ..obstacles import Box, Capsule, ObstacleSet, Sphere
+from ..solver import METHODS, MODES, OPTION_CHOICES, SolverOptions, StepDiagnostics, StepResult
+from . import DIAG_SIZE, Core
+
+__all__ = ["CoreStep", "unsupported"]
+
+
+def unsupported(options: SolverOptions, robot) -> str | None:
+    """Why the compiled step cannot run these options on this robot (``None``: it can)."""
+    if options.geometry != "capsule":
+        return f"geometry={options.geometry!r} (the core has capsules only)"
+    if options.formulation != "normal":
+        return f"formulation={options.formulation!r} (the core has the normal rows only)"
+    if options.joint_limit_margin is not None and robot.nq != robot.nv:
+        return "joint_limit_margin on a robot with nq != nv"
+    return None
+
+
+def core_options(o: SolverOptions) -> dict:
+    """The options as the core reads them (choices as their index in ``OPTION_CHOICES``)."""
+    d = {name: valid.index(getattr(o, name)) for name, valid in OPTION_CHOICES.items()}
+    d["method"] = METHODS.index(o.method)
+    for name in (
+        "d1", "d2", "gain_a", "gain_b", "escape_speed", "sigma0", "c0", "ns_sigma0", "ns_c0",
+        "joint_limit_gain", "rank_tol",
+    ):  # fmt: skip
+        d[name] = float(getattr(o, name))
+    d["obstacle_feedforward"] = bool(o.obstacle_feedforward)
+    d["safety"] = o.safety_distance is not None
+    d["safety_distance"] = float(o.safety_distance or 0.0)
+    d["joint_limits"] = o.joint_limit_margin is not None
+    d["joint_limit_margin"] = float(o.joint_limit_margin or 0.1)
+    return d
+
+
+def _obstacle_arrays(obs: ObstacleSet):
+    k = len(obs)
+    kinds = np.zeros(k, dtype=np.int32)
+    params = np.zeros((k, 3))
+    for i, o in enumerate(obs):
+        if isinstance(o, Sphere):
+            kinds[i], params[i, 0] = 0, o.radius
+        elif isinstance(o, Capsule):
+            kinds[i], params[i, :2] = 1, (o.radius, o.length)
+        elif isinstance(o, Box):
+            kinds[i], params[i] = 2, o.size
+        else:  # ObstacleSet only holds these three
+            raise TypeError(type(o).__name__)
+    rot = np.array([np.asarray(r, dtype=float).reshape(9) for r in obs.rotations]).reshape(k, 9)
+    return kinds, params, rot, np.ascontiguousarray(obs.bounding_radii, dtype=float)
+
+
+class CoreStep:
+    """The compiled step of one solver (see :class:`~pinavoid.solver.AvoidanceSolver`).
+
+    Args:
+        solver: the solver; its ``model``, ``data``, options and limits are used.
+    """
+
+    def __init__(self, solver):
+        robot = solver.robot
+        caps = robot.capsules
+        self.capsules = caps
+        self.nv = robot.nv
+        lo, hi = robot.position_limits
+        self.core = Core(
+            solver.model,
+            solver.data,
+            int(robot.ee_frame_id),
+            len(solver.rows),
+            np.array([c.joint_id for c in caps], dtype=np.int32),
+            np.array([c.frame_id for c in caps], dtype=np.int32),
+            np.array([np.asarray(c.rotation_in_joint).reshape(9) for c in caps]).reshape(-1, 9),
+            np.array([c.center_in_joint for c in caps], dtype=float).reshape(-1, 3),
+            np.array([c.half_length for c in caps], dtype=float),
+            np.array([c.radius for c in caps], dtype=float),
+            np.ascontiguousarray(solver.velocity_limits, dtype=float),
+            np.ascontiguousarray(lo, dtype=float),
+            np.ascontiguousarray(hi, dtype=float),
+            core_options(solver.options),
+        )
+        self.diag = np.zeros(DIAG_SIZE)
+        self._obstacles: tuple = ()
+        self._obs_set: ObstacleSet | None = None
+
+    def _use(self, obs: ObstacleSet) -> None:
+        """Hand the obstacles to the core when they differ from the last call's."""
+        if obs is self._obs_set:
+            return
+        same = len(obs.obstacles) == len(self._obstacles) and all(
+            a is b for a, b in zip(obs.obstacles, self._obstacles, strict=True)
+        )
+        if not same or self._obs_set is None:
+            self.core.set_obstacles(*_obstacle_arrays(obs))
+            self._obstacles = obs.obstacles
+        self._obs_set = obs
+
+    def step(self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float) -> StepResult:
+        """The step on validated inputs (as ``AvoidanceSolver._step``)."""
+        self._use(obs)
+        if obs.all_static:
+            pos, vel = obs.center0, obs.velocity0
+        else:
+            pos, vel = obs.positions(t), obs.velocities(t)
+        dq = np.empty(self.nv)
+        self.core.step(q, xdot, pos, vel, dq, self.diag)
+        return StepResult(dq, self.diagnostics())
+
+    def diagnostics(self) -> StepDiagnostics:
+        """The :class:`StepDiagnostics` of the last step, from the diagnostics array."""
+        d = self.diag
+        v = d.tolist()
+        closest = None
+        if v[9] == 1.0:
+            li = int(v[11])
+            closest = PairDistance(
+                v[10],
+                self.capsules[li].link,
+                li,
+                int(v[12]),
+                int(v[13]),
+                d[14:17].copy(),
+                d[17:20].copy(),
+                d[20:23].copy(),
+                d[23:26].copy(),
+                d[26:29].copy(),
+            )
+        return StepDiagnostics(
+            v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8]
+        )
