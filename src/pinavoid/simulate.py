@@ -183,6 +183,7 @@ def simulate(
     options: SolverOptions | None = None,
     progress: Callable[[float], None] | None = None,
     meta: dict | None = None,
+    backend: str = "core",
 ) -> Trajectory:
     """Integrate the solver along ``task`` from ``q0`` and record every step.
 
@@ -194,6 +195,8 @@ def simulate(
         options: solver options (defaults if omitted).
         progress: called with the fraction done (0..1) about 20 times per run.
         meta: extra metadata stored in the run (``scenario``, ``variant``, ...).
+        backend: the solver's step implementation (see
+            :class:`~pinavoid.solver.AvoidanceSolver`).
 
     Returns:
         The :class:`~pinavoid.trajectory.Trajectory`, with ``meta["summary"]`` filled in.
@@ -203,7 +206,7 @@ def simulate(
     q = robot.check_q(q0, "q0")
     obs = as_obstacle_set(obstacles)
     options = options if options is not None else SolverOptions()
-    solver = AvoidanceSolver(robot, task.kind, options)
+    solver = AvoidanceSolver(robot, task.kind, options, backend=backend)
     model, data = robot.model, solver.data
     n = task.steps
     k_obs = len(obs)

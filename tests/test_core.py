@@ -1,0 +1,263 @@
+"""The compiled step (``backend="core"``) against the numpy reference (``backend="python"``).
+
+Both backends get the same random states (configuration in the limits, task velocity,
+spheres, capsules and boxes placed near random links, some moving) on the 3R, the Panda, the
+xArm7 and random chains, for every option combination the shipped scenario files use plus one
+variation of every other option; the joint velocity and every diagnostic must agree within
+1e-12 (relative to ``max(1, |dq|)``). Whole scenario runs must give the same trajectory.
+"""
+
+from __future__ import annotations
+
+import glob
+import importlib
+import math
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import given
+from test_properties import SETTINGS, _load, chains
+
+import pinavoid
+from pinavoid.obstacles import Box, Capsule, Sphere, as_obstacle_set
+from pinavoid.scenario import load_scenario
+from pinavoid.simulate import simulate
+from pinavoid.solver import AvoidanceSolver, SolverOptions
+
+core = pytest.importorskip("pinavoid._core", reason="the compiled core is not built")
+
+SCENARIOS = sorted(glob.glob(str(Path(pinavoid.__file__).parent / "scenarios" / "*.toml")))
+EPS = np.finfo(float).eps
+
+
+def _scenario_options() -> dict[str, SolverOptions]:
+    """Every distinct (variant) option set of the shipped scenario files, by first user."""
+    out: dict[str, SolverOptions] = {}
+    seen = set()
+    for f in SCENARIOS:
+        sc = load_scenario(f)
+        for v, o in sc.variants.items():
+            key = repr(sorted(o.to_dict().items()))
+            if key not in seen:
+                seen.add(key)
+                out[f"{sc.name}:{v}"] = o
+    return out
+
+
+SCENARIO_OPTIONS = _scenario_options()
+# one change from the defaults for each option the scenarios leave alone
+VARIATIONS = {
+    "pinv+avoid": {"method": "pinv+avoid"},
+    "dls": {"method": "dls"},
+    "printed": {"gain_mapping": "printed"},
+    "smooth": {"gain_profile": "smooth", "multi": "all"},
+    "no_feedforward": {"obstacle_feedforward": False},
+    "ref_pinv": {"nullspace_reference": "pinv", "multi": "all"},
+    "quadratic": {"damping_law": "quadratic", "ns_damping_law": "linear"},
+    "gains": {"gain_a": 0.5, "gain_b": 2.0, "escape_speed": 0.2, "d1": 0.1, "d2": 0.05},
+    "speed_limit": {"max_joint_speed": 0.3, "use_velocity_limits": False},
+    "joint_limits": {"joint_limit_margin": 0.4, "joint_limit_gain": 0.7, "multi": "all"},
+    "safety_closest": {"safety_distance": 0.01},
+}
+ALL_OPTIONS = {
+    **SCENARIO_OPTIONS,
+    **{k: SolverOptions(**v) for k, v in VARIATIONS.items()},
+}
+
+
+def _random_obstacles(robot, data, rng, n_max=3):
+    """Spheres, capsules and boxes within ~8 cm of random links (most pairs in range)."""
+    obs = []
+    for _ in range(int(rng.integers(0, n_max + 1))):
+        cap = robot.capsules[int(rng.integers(len(robot.capsules)))]
+        c = data.oMf[cap.frame_id].translation + rng.normal(size=3) * 0.08
+        v = rng.normal(size=3) * 0.1 if rng.random() < 0.5 else np.zeros(3)
+        kind = int(rng.integers(3))
+        if kind == 0:
+            obs.append(Sphere(center=c, radius=float(rng.uniform(0.01, 0.05)), velocity=v))
+        elif kind == 1:
+            obs.append(Capsule(c, 0.02, 0.1, axis=rng.normal(size=3)))
+        else:
+            obs.append(Box(c, size=rng.uniform(0.02, 0.1, 3)))
+    return obs
+
+
+def _tolerance(solver, diag, obs, t) -> float:
+    """1e-12, or the conditioning of the safety step's projector when it is worse.
+
+    In ``safety`` mode the task runs in :math:`P_N = I - V_r V_r^\\top` of the avoidance rows;
+    its directions are fixed by the SVD to :math:`\\epsilon\\,\\sigma_1/\\sigma_r` (the smallest
+    singular value kept), so nearly dependent rows (several pairs on neighbouring links) let
+    two correct SVDs differ by more than 1e-12.
+    """
+    if diag.mode != "safety":
+        return 1e-12
+    o = solver.options
+    # the step left its kinematics in solver.data
+    pairs = solver.screen.compute(solver.data, as_obstacle_set(obs), t, o.d1).pairs
+    N = np.array([solver.normal_row(p) for p in pairs if p.distance < o.d1])
+    S = np.linalg.svd(N, compute_uv=False)
+    kept = S[S > o.rank_tol * max(1.0, S[0])]
+    if kept.size == 0:
+        return 1e-12
+    return max(1e-12, 1e3 * EPS * kept[0] / kept[-1])
+
+
+def _assert_same(robot, task, options, rng, n_states=25):
+    py = AvoidanceSolver(robot, task, options, backend="python")
+    co = AvoidanceSolver(robot, task, options)
+    assert co.backend == "core" and py.backend == "python"
+    lo, hi = robot.position_limits
+    data = robot.model.createData()
+    modes = set()
+    for _ in range(n_states):
+        q = rng.uniform(lo, hi)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacements(robot.model, data)
+        obs = _random_obstacles(robot, data, rng)
+        xdot = rng.normal(size=co.task_dim) * 0.1
+        t = float(rng.uniform(0.0, 2.0))
+        a, b = py.step(q, xdot, obs, t), co.step(q, xdot, obs, t)
+        da, db = a.diagnostics, b.diagnostics
+        modes.add(da.mode)
+        assert (da.mode, da.n_active) == (db.mode, db.n_active)
+        tol = _tolerance(py, da, obs, t) * max(1.0, float(np.abs(a.dq).max()))
+        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=tol)
+        for name in ("sigma_min", "damping", "gain_a", "gain_b", "clearance", "scale"):
+            x, y = getattr(da, name), getattr(db, name)
+            assert x == y or abs(x - y) <= 1e-12 * max(1.0, abs(x)), (name, x, y)
+        assert math.isnan(da.ns_sigma_min) == math.isnan(db.ns_sigma_min)
+        if not math.isnan(da.ns_sigma_min):
+            assert abs(da.ns_sigma_min - db.ns_sigma_min) <= 1e-12
+        assert (da.closest is None) == (db.closest is None)
+        if da.closest is not None:
+            pa, pb = da.closest, db.closest
+            assert (pa.link, pa.link_index, pa.joint_id, pa.obstacle_index) == (
+                pb.link,
+                pb.link_index,
+                pb.joint_id,
+                pb.obstacle_index,
+            )
+            for name in (
+                "distance",
+                "point_link",
+                "point_link_local",
+                "point_obstacle",
+                "normal",
+                "obstacle_velocity",
+            ):
+                np.testing.assert_allclose(
+                    getattr(pb, name), getattr(pa, name), rtol=0, atol=1e-12, err_msg=name
+                )
+    return modes
+
+
+@pytest.mark.parametrize("name", list(ALL_OPTIONS))
+@pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
+def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
+    robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
+    options = ALL_OPTIONS[name]
+    rng = np.random.default_rng(abs(hash((robot_name, name))) % 2**32)
+    tasks = ("planar",) if robot_name == "planar_3r" else ("planar", "position", "pose")
+    modes = set()
+    for task in tasks:
+        modes |= _assert_same(robot, task, options, rng)
+    if options.avoids:  # the random obstacles do reach the avoidance branch
+        assert modes & {"avoiding", "safety"}
+
+
+@SETTINGS
+@given(chains(min_joints=3, max_joints=8))
+def test_backends_agree_on_random_chains(chain):
+    urdf, _ = chain
+    robot = _load(urdf)
+    rng = np.random.default_rng(len(urdf))
+    for options in SCENARIO_OPTIONS.values():
+        _assert_same(robot, "position", options, rng, n_states=3)
+
+
+# ---------------------------------------------------------------- whole runs
+def _runs():
+    out = []
+    for f in SCENARIOS:
+        sc = load_scenario(f)
+        for v in sc.variants:
+            out.append(pytest.param(f, v, id=f"{sc.name}:{v}"))
+    return out
+
+
+# The plain pseudo-inverse crossing the singularity is chaotic: near sigma_min -> 0 its 1/sigma
+# amplifies the round-off difference of the two SVDs (LAPACK's gesdd and Eigen's Jacobi) until
+# the runs part (here after step ~3340 of 3400,
+# once sigma_min < 0.01: 1e-15 apart at step 3340, 1e-12 at 3360, 0.3 rad at the end). Every damped run agrees throughout.
+DIVERGES = {("paper_singularity", "before")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("path", "variant"), _runs())
+def test_whole_runs_agree(path, variant):
+    sc = load_scenario(path)
+    robot = sc.load_robot()
+    q0 = sc.initial_q(robot)
+    o = sc.variants[variant]
+    a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
+    b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
+    dq = np.abs(a.q - b.q).max(axis=1)
+    if (sc.name, variant) in DIVERGES:
+        # identical until the pseudo-inverse comes within sigma_min < 0.01 of the singularity
+        first = int(np.argmax(a.sigma_min < 0.01))
+        assert first > 0
+        assert dq[:first].max() <= 1e-9
+        return
+    assert dq.max() <= 1e-9, f"runs part at step {int(np.argmax(dq > 1e-9))}"
+    np.testing.assert_array_equal(a.mode, b.mode)
+    np.testing.assert_allclose(b.clearance, a.clearance, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------- selection and errors
+def test_unsupported_options_run_the_python_step(panda):
+    for changes in ({"geometry": "mesh"}, {"formulation": "point"}):
+        s = AvoidanceSolver(panda, "position", SolverOptions(**changes))
+        assert s.backend == "python"
+        assert next(iter(changes)) in s.fallback_reason
+
+
+def test_unknown_backend_is_rejected(panda):
+    with pytest.raises(pinavoid.InvalidInput, match="core"):
+        AvoidanceSolver(panda, "position", backend="fortran")
+
+
+def test_pin_version_mismatch_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(pin, "__version__", "3.8.0")
+    with pytest.raises(pinavoid.CoreUnavailable) as err:
+        importlib.reload(core)
+    assert err.value.built_against == core.BUILT_PIN_VERSION
+    assert err.value.runtime == "3.8.0"
+    assert "pin==" in str(err.value)
+    monkeypatch.undo()
+    importlib.reload(core)
+
+
+def test_core_rejects_foreign_objects(panda):
+    s = AvoidanceSolver(panda, "position")
+    n = len(panda.capsules)
+    args = (
+        0,
+        3,
+        np.zeros(n, dtype=np.int32),
+        np.zeros(n, dtype=np.int32),
+        np.zeros((n, 9)),
+        np.zeros((n, 3)),
+        np.ones(n),
+        np.ones(n),
+        np.ones(panda.nv),
+        -np.ones(panda.nv),
+        np.ones(panda.nv),
+        {},
+    )
+    with pytest.raises(TypeError, match="pinocchio.Model"):
+        core.Core(object(), s.data, *args)
+    with pytest.raises(TypeError, match="pinocchio.Data"):
+        core.Core(s.model, s.model, *args)
