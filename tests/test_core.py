@@ -4,7 +4,8 @@ Both backends get the same random states (configuration in the limits, task velo
 spheres, capsules and boxes placed near random links, some moving) on the 3R, the Panda, the
 xArm7 and random chains, for every option combination the shipped scenario files use plus one
 variation of every other option; the joint velocity and every diagnostic must agree within
-1e-12 (relative to ``max(1, |dq|)``). Whole scenario runs must give the same trajectory.
+1e-12 (relative to ``max(1, |dq|)``). Whole scenario runs (the core's run is its C++ loop)
+must record the same series as the Python loop.
 """
 
 from __future__ import annotations
@@ -212,8 +213,15 @@ def test_whole_runs_agree(path, variant):
         assert dq[:first].max() <= 1e-9
         return
     assert dq.max() <= 1e-9, f"runs part at step {int(np.argmax(dq > 1e-9))}"
-    np.testing.assert_array_equal(a.mode, b.mode)
-    np.testing.assert_allclose(b.clearance, a.clearance, rtol=0, atol=1e-9)
+    # the core's run is the C++ loop: every recorded series must match the Python loop's
+    assert set(a.series) == set(b.series)
+    for name, x in a.series.items():
+        y = b.series[name]
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        if x.dtype.kind in "iu":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-9, err_msg=name)
 
 
 # ---------------------------------------------------------------- selection and errors
@@ -261,3 +269,18 @@ def test_core_rejects_foreign_objects(panda):
         core.Core(object(), s.data, *args)
     with pytest.raises(TypeError, match="pinocchio.Data"):
         core.Core(s.model, s.model, *args)
+
+
+def test_run_reports_progress_and_stops_on_exception(panda):
+    sc = load_scenario(SCENARIOS[0])
+    robot = sc.load_robot()
+    seen = []
+    simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.solver, progress=seen.append)
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and len(seen) >= 10
+
+    def stop(frac):
+        if frac > 0.3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.solver, progress=stop)

@@ -240,7 +240,12 @@ def simulate(
     mode_code = {name: i for i, name in enumerate(MODES)}
     report_every = max(1, (n + 1) // 20)
     wall0 = time.perf_counter()
-    for i in range(n + 1):
+    if solver._core is not None:  # the whole loop in C++ (same recording, see _core/README.md)
+        _run_core(solver, task, q, x0, R0, obs, rec, report_every, progress)
+        n_loop = -1
+    else:
+        n_loop = n
+    for i in range(n_loop + 1):
         t = i * dt
         x_ref, R_ref, v_ref = task.reference(t, x0, R0)
         xdot = v_ref.copy()
@@ -299,6 +304,70 @@ def simulate(
     summary["wall_time_s"] = wall
     traj.meta["summary"] = summary
     return traj
+
+
+def _reference_series(task: Task, t: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``task.reference`` at every sample time at once: positions (N, 3) and velocities (N, m)."""
+    v = task._v
+    p_dim = 2 if task.kind == "planar" else 3
+    x_ref = np.tile(x0, (len(t), 1))
+    v_ref = np.tile(v, (len(t), 1))
+    if task._wp is None:
+        x_ref[:, :p_dim] = x0[:p_dim] + v[:p_dim] * t[:, None]
+        return x_ref, v_ref
+    times, pts = task._wp
+    for k in range(p_dim):
+        x_ref[:, k] = np.interp(t, times, pts[:, k])
+    v_ref[:, :p_dim] = 0.0
+    if times.size >= 2:
+        inside = (times[0] <= t) & (t < times[-1])
+        i = np.searchsorted(times, t[inside], side="right") - 1
+        v_ref[inside, :p_dim] = (pts[i + 1] - pts[i]) / (times[i + 1] - times[i])[:, None]
+    return x_ref, v_ref
+
+
+def _obstacle_series(obs: ObstacleSet, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle centres and velocities at every sample time, shapes (N, K, 3) [m], [m/s]."""
+    pos = obs.center0[None, :, :] + obs.velocity0[None, :, :] * t[:, None, None]
+    if obs.all_static:
+        pos = np.broadcast_to(obs.center0, pos.shape).copy()
+    vel = np.broadcast_to(obs.velocity0, pos.shape).copy()
+    for k in obs._scripted:  # waypoint obstacles: their own motion, sample by sample
+        m = obs.obstacles[k].motion
+        pos[:, k] = [m.position(ti) for ti in t.tolist()]
+        vel[:, k] = [m.velocity(ti) for ti in t.tolist()]
+    return pos, vel
+
+
+def _run_core(solver, task, q0, x0, R0, obs, rec, report_every, progress) -> None:
+    """The loop of :func:`simulate` in C++ (``pinavoid._core``), filling ``rec`` in place."""
+    n = task.steps
+    t = np.arange(n + 1) * task.dt
+    x_ref, v_ref = _reference_series(task, t, x0)
+    pos, vel = _obstacle_series(obs, t)
+    lo, hi = solver.robot.position_limits
+    inputs = {
+        "x_ref": x_ref,
+        "v_ref": v_ref,
+        "obs_pos": pos.reshape(n + 1, -1),
+        "obs_vel": vel.reshape(n + 1, -1),
+        "R0": np.ascontiguousarray(R0, dtype=float),
+        "omega": np.ascontiguousarray(task._v[3:6] if task.kind == "pose" else np.zeros(3)),
+        "dt": float(task.dt),
+        "feedback_gain": float(task.feedback_gain),
+        "pose": task.kind == "pose",
+        "clamp": bool(
+            task.enforce_position_limits and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+        ),
+        "p_dim": 2 if task.kind == "planar" else 3,
+        "obstacles": obs,
+    }
+    mode = np.zeros(n + 1)
+    out = {**rec, "mode": mode}
+    solver._core.run(q0, inputs, out, report_every, progress)
+    rec["mode"][:] = mode.astype(np.int8)
+    if len(obs):
+        rec["obstacle_pos"][:] = pos
 
 
 def _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, kind) -> np.ndarray:

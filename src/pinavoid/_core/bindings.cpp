@@ -3,6 +3,7 @@
 // The Pinocchio model and data are the user's Python pin.Model / pin.Data (Boost.Python
 // objects): boost::python::extract gives references to the C++ objects, no copy.
 #include "avoidance.hpp"
+#include "simulate.hpp"
 
 #include <boost/python.hpp>
 
@@ -148,6 +149,65 @@ class Core {
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
   }
 
+  /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
+  void run(const Vec& q0, const nb::dict& inputs, const nb::dict& rec, int report_every,
+           nb::object progress) {
+    using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    using F64 = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
+    using I32 = nb::ndarray<int32_t, nb::c_contig, nb::device::cpu>;
+    auto mat = [](const nb::dict& d, const char* key, Index rows) {
+      F64 a = nb::cast<F64>(d[key]);
+      const Index r = a.ndim() ? static_cast<Index>(a.shape(0)) : 0;
+      Index c = 1;
+      for (size_t k = 1; k < a.ndim(); ++k) c *= static_cast<Index>(a.shape(k));
+      if (r != rows) throw nb::value_error((std::string("run: wrong rows in ") + key).c_str());
+      return Eigen::Map<RowMat>(a.data(), r, c);
+    };
+    auto vec = [](const nb::dict& d, const char* key, Index rows) {
+      F64 a = nb::cast<F64>(d[key]);
+      if (a.ndim() != 1 || static_cast<Index>(a.shape(0)) != rows)
+        throw nb::value_error((std::string("run: wrong size of ") + key).c_str());
+      return Eigen::Map<Vec>(a.data(), rows);
+    };
+    auto ivec = [](const nb::dict& d, const char* key, Index rows) {
+      I32 a = nb::cast<I32>(d[key]);
+      if (a.ndim() != 1 || static_cast<Index>(a.shape(0)) != rows)
+        throw nb::value_error((std::string("run: wrong size of ") + key).c_str());
+      return Eigen::Map<Eigen::VectorXi>(a.data(), rows);
+    };
+    const Index rows = static_cast<Index>(nb::len(nb::object(rec["t"])));
+    if (q0.size() != model_.nq) throw nb::value_error("run: q0 has the wrong size");
+    const Index K = obs_.size();
+    RunInput in{mat(inputs, "x_ref", rows), mat(inputs, "v_ref", rows),
+                mat(inputs, "obs_pos", rows), mat(inputs, "obs_vel", rows)};
+    if (in.x_ref.cols() != 3 || in.v_ref.cols() != am_.task_dim || in.obs_pos.cols() != 3 * K ||
+        in.obs_vel.cols() != 3 * K)
+      throw nb::value_error("run: wrong columns in the inputs");
+    in.R0 = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+        nb::cast<F64>(inputs["R0"]).data());
+    in.omega = Eigen::Map<const Vec3>(nb::cast<F64>(inputs["omega"]).data());
+    in.dt = nb::cast<double>(inputs["dt"]);
+    in.feedback_gain = nb::cast<double>(inputs["feedback_gain"]);
+    in.pose = nb::cast<bool>(inputs["pose"]);
+    in.clamp = nb::cast<bool>(inputs["clamp"]);
+    in.p_dim = nb::cast<int>(inputs["p_dim"]);
+    RunOutput out{vec(rec, "t", rows), mat(rec, "q", rows), mat(rec, "dq", rows),
+                  mat(rec, "ee", rows), mat(rec, "ee_ref", rows), vec(rec, "clearance", rows),
+                  ivec(rec, "link_index", rows), ivec(rec, "obstacle_index", rows),
+                  mat(rec, "point_s", rows), mat(rec, "point_obstacle", rows),
+                  vec(rec, "sigma_min", rows), vec(rec, "damping", rows),
+                  vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows)};
+    if (out.q.cols() != model_.nq || out.dq.cols() != am_.nv)
+      throw nb::value_error("run: wrong columns in q or dq");
+    const Index n = rows - 1;
+    pinavoid::run(model_, data_, am_, *ad_, obs_, q0, am_.q_lower, am_.q_upper, in, out,
+                  std::max(1, report_every), [&](Index i) {
+                    if (PyErr_CheckSignals() != 0) throw nb::python_error();
+                    if (!progress.is_none())
+                      progress(n ? static_cast<double>(i) / static_cast<double>(n) : 1.0);
+                  });
+  }
+
   int nv() const { return am_.nv; }
   Index n_obstacles() const { return obs_.size(); }
 
@@ -180,6 +240,7 @@ NB_MODULE(_ext, m) {
            "bounding_radii"_a)
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "dq_out"_a.noconvert(),
            "diag"_a.noconvert())
+      .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);
 }

@@ -94,6 +94,7 @@ class CoreStep:
             core_options(solver.options),
         )
         self.diag = np.zeros(DIAG_SIZE)
+        self.run = self._run
         self._obstacles: tuple = ()
         self._obs_set: ObstacleSet | None = None
 
@@ -119,6 +120,11 @@ class CoreStep:
         dq = np.empty(self.nv)
         self.core.step(q, xdot, pos, vel, dq, self.diag)
         return StepResult(dq, self.diagnostics())
+
+    def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
+        """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
+        self._use(inputs.pop("obstacles"))
+        self.core.run(np.ascontiguousarray(q0, dtype=float), inputs, rec, report_every, progress)
 
     def diagnostics(self) -> StepDiagnostics:
         """The :class:`StepDiagnostics` of the last step, from the diagnostics array."""

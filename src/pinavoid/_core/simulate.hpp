@@ -1,0 +1,180 @@
+// pinavoid core: the simulation loop (pinavoid/simulate.py's simulate, the reference).
+//
+// Integrates the step along a precomputed reference (positions, velocities, obstacle
+// placements per sample), clamps to the position limits, and records every series of the run
+// into preallocated arrays.  The closest pair is recorded from the step when one is in range,
+// else from an exact branch and bound over all pairs (distance.DistanceScreen.closest).
+#pragma once
+
+#include <numeric>
+
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/spatial/explog.hpp>
+
+#include "avoidance.hpp"
+
+namespace pinavoid {
+
+/// The reference and the obstacles of a run, one row per sample (n + 1 samples).
+struct RunInput {
+  Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> x_ref;  // (n+1, 3)
+  Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> v_ref;  // (n+1, m)
+  Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> obs_pos;  // (n+1, 3K)
+  Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> obs_vel;  // (n+1, 3K)
+  Mat3 R0;
+  Vec3 omega;  // pose task: R_ref(t) = exp3(omega t) R0
+  double dt = 1e-3, feedback_gain = 0.0;
+  bool pose = false, clamp = false;
+  int p_dim = 3;
+};
+
+/// The recorded series (simulate.py's `rec`), written in place.
+struct RunOutput {
+  using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  Eigen::Ref<Vec> t;
+  Eigen::Ref<RowMat> q, dq, ee, ee_ref;
+  Eigen::Ref<Vec> clearance;
+  Eigen::Ref<Eigen::VectorXi> link_index, obstacle_index;
+  Eigen::Ref<RowMat> point_s, point_obstacle;
+  Eigen::Ref<Vec> sigma_min, damping, gain_a, gain_b, mode;
+};
+
+namespace internal {
+
+/// The closest pair over every link and obstacle, exact (DistanceScreen.closest): Coal is
+/// called in the order of the point-to-segment lower bounds until the next bound exceeds the
+/// best distance found.  Needs the capsule frames of the state in ad.centers / ad.rotations.
+inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles& obs,
+                        const PosRef& pos, Pair& out, std::vector<double>& bounds,
+                        std::vector<int>& order) {
+  const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
+  if (L == 0 || K == 0) return false;
+  bounds.resize(static_cast<size_t>(L) * K);
+  for (int l = 0; l < L; ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    for (int k = 0; k < K; ++k) {
+      const Vec3 ol = ad.rotations[l].transpose() * (pos.row(k).transpose() - ad.centers[l]);
+      const double dz = std::max(std::abs(ol[2]) - c.half_length, 0.0);
+      bounds[l * K + k] =
+          std::sqrt(dz * dz + ol[0] * ol[0] + ol[1] * ol[1]) - c.radius - obs.bounding_radii[k];
+    }
+  }
+  const int first = static_cast<int>(std::min_element(bounds.begin(), bounds.end()) - bounds.begin());
+  double best_d = query(am, ad, obs, first / K, first % K, pos, ad.best);
+  int best = first;
+  order.clear();
+  for (int i = 0; i < L * K; ++i)
+    if (bounds[i] <= best_d) order.push_back(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return bounds[a] < bounds[b]; });
+  for (int idx : order) {
+    if (bounds[idx] > best_d) break;
+    if (idx == first) continue;
+    const double d = query(am, ad, obs, idx / K, idx % K, pos, ad.result);
+    if (d < best_d) {
+      best_d = d;
+      best = idx;
+      std::swap(ad.result, ad.best);
+    }
+  }
+  record(ad, best / K, best % K, best_d, ad.best, out);
+  return true;
+}
+
+inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
+                           const pinocchio::Data& data) {
+  for (size_t l = 0; l < am.capsules.size(); ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    ad.centers[l] += oMi.translation();
+  }
+}
+
+}  // namespace internal
+
+/// Run the loop from q0 for n = rows - 1 steps; `progress(i)` is called every
+/// `report_every` samples and may throw to stop the run.
+template <typename Progress>
+void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceModel& am,
+         AvoidanceData& ad, const Obstacles& obs, const Vec& q0, const Vec& q_lo,
+         const Vec& q_hi, const RunInput& in, RunOutput& out, int report_every,
+         Progress&& progress) {
+  const Index n = in.x_ref.rows() - 1, m = am.task_dim, K = obs.size();
+  const int fid = am.ee_frame_id;
+  Vec q = q0, dq(am.nv), xdot(m), diag(kDiagSize), qn(model.nq), vstep(am.nv);
+  std::vector<double> bounds;
+  std::vector<int> order;
+  Pair pair;
+  for (Index i = 0; i <= n; ++i) {
+    const double t = static_cast<double>(i) * in.dt;
+    const Vec3 x_ref = in.x_ref.row(i).transpose();
+    xdot = in.v_ref.row(i).transpose();
+    const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> pos(
+        in.obs_pos.row(i).data(), K, 3);
+    const Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>> vel(
+        in.obs_vel.row(i).data(), K, 3);
+    if (in.feedback_gain != 0.0) {
+      // closed loop: reference velocity plus K times the pose error (simulate._with_feedback)
+      pinocchio::forwardKinematics(model, data, q);
+      const pinocchio::SE3 M = pinocchio::updateFramePlacement(model, data, fid);
+      for (int k = 0; k < in.p_dim; ++k)
+        xdot[k] += in.feedback_gain * (x_ref[k] - M.translation()[k]);
+      if (in.pose) {
+        const Mat3 R_ref = pinocchio::exp3(Vec3(in.omega * t)) * in.R0;
+        const Mat3 Rerr = R_ref * M.rotation().transpose();
+        xdot.segment<3>(3) += in.feedback_gain * pinocchio::log3(Rerr);
+      }
+    }
+    step(model, data, am, ad, q, xdot, obs, pos, vel, dq, diag);
+    if (in.clamp && i < n) {
+      // clamp_step: the recorded dq is the one executed
+      for (Index j = 0; j < am.nv; ++j) {
+        double lo = (q_lo[j] - q[j]) / in.dt, hi = (q_hi[j] - q[j]) / in.dt;
+        if (q[j] > q_hi[j]) hi = 0.0;
+        if (q[j] < q_lo[j]) lo = 0.0;
+        dq[j] = std::min(std::max(dq[j], lo), hi);
+      }
+    }
+    out.t[i] = t;
+    out.q.row(i) = q.transpose();
+    out.dq.row(i) = dq.transpose();
+    out.ee.row(i) = data.oMf[fid].translation().transpose();
+    out.ee_ref.row(i) = x_ref.transpose();
+    out.sigma_min[i] = diag[kSigmaMin];
+    out.damping[i] = diag[kDamping];
+    out.gain_a[i] = diag[kGainA];
+    out.gain_b[i] = diag[kGainB];
+    out.mode[i] = diag[kMode];
+    if (K) {
+      bool have = diag[kHasClosest] == 1.0;
+      if (have) {
+        pair.distance = diag[kDistance];
+        pair.link_index = static_cast<int>(diag[kLinkIndex]);
+        pair.obstacle_index = static_cast<int>(diag[kObstacleIndex]);
+        pair.point_link = diag.segment<3>(kPointLink);
+        pair.point_obstacle = diag.segment<3>(kPointObstacle);
+      } else {
+        internal::capsule_frames(am, ad, data);
+        have = internal::closest_any(am, ad, obs, pos, pair, bounds, order);
+      }
+      if (have) {
+        out.clearance[i] = pair.distance;
+        out.link_index[i] = pair.link_index;
+        out.obstacle_index[i] = pair.obstacle_index;
+        out.point_s.row(i) = pair.point_link.transpose();
+        out.point_obstacle.row(i) = pair.point_obstacle.transpose();
+      }
+    }
+    if (i < n) {
+      vstep = dq * in.dt;
+      pinocchio::integrate(model, q, vstep, qn);
+      q = qn;
+      if (in.clamp) q = q.cwiseMax(q_lo).cwiseMin(q_hi);
+    }
+    if (i % report_every == 0 || i == n) progress(i);
+  }
+}
+
+}  // namespace pinavoid
