@@ -19,13 +19,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from hypothesis import given
-from test_properties import SETTINGS, _load, chains
 
 import pinavoid
 from pinavoid.obstacles import Box, Capsule, Sphere, as_obstacle_set
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 from pinavoid.solver import AvoidanceSolver, SolverOptions
+from test_properties import SETTINGS, _load, chains
 
 core = pytest.importorskip("pinavoid._core", reason="the compiled core is not built")
 
@@ -265,9 +265,9 @@ def test_core_rejects_foreign_objects(panda):
         np.ones(panda.nv),
         {},
     )
-    with pytest.raises(TypeError, match="pinocchio.Model"):
+    with pytest.raises(TypeError, match=r"pinocchio\.Model"):
         core.Core(object(), s.data, *args)
-    with pytest.raises(TypeError, match="pinocchio.Data"):
+    with pytest.raises(TypeError, match=r"pinocchio\.Data"):
         core.Core(s.model, s.model, *args)
 
 

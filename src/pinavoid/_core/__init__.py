@@ -26,7 +26,7 @@ if pin.__version__ != BUILT_PIN_VERSION:
     )
 
 try:
-    from ._ext import DIAG_SIZE, Core  # noqa: E402
+    from ._ext import DIAG_SIZE, Core
 except ImportError as exc:
     raise CoreUnavailable(f"the extension cannot be loaded: {exc}") from exc
 
