@@ -21,6 +21,8 @@
 #include <pinocchio/multibody/model.hpp>
 
 #include <coal/distance.h>
+#include <coal/distance_func_matrix.h>
+#include <coal/narrowphase/narrowphase.h>
 #include <coal/shape/geometric_shapes.h>
 
 namespace pinavoid {
@@ -159,21 +161,34 @@ inline bool joint_limit_velocity(const Vec& q, const Vec& lo, const Vec& hi, dou
   return any;
 }
 
-/// Thin SVDs of every row count met so far (created once per size, reused afterwards).
+/// Thin SVDs of every row count met so far (created once per size, reused afterwards), each
+/// with an input buffer of its size: JacobiSVD::compute takes a plain matrix, so a block
+/// argument would otherwise be copied into a fresh temporary.
 class SvdPool {
  public:
   explicit SvdPool(Index cols = 0) : cols_(cols) {}
-  Eigen::JacobiSVD<Mat>& get(Index rows) {
+  template <typename Derived>
+  const Eigen::JacobiSVD<Mat>& compute(const Eigen::MatrixBase<Derived>& M) {
+    const Index rows = M.rows();
     if (static_cast<Index>(pool_.size()) <= rows) pool_.resize(rows + 1);
-    if (!pool_[rows])
-      pool_[rows] = std::make_unique<Eigen::JacobiSVD<Mat>>(rows, cols_,
-                                                            Eigen::ComputeThinU | Eigen::ComputeThinV);
-    return *pool_[rows];
+    auto& slot = pool_[rows];
+    if (!slot) {
+      slot = std::make_unique<Slot>();
+      slot->svd = Eigen::JacobiSVD<Mat>(rows, cols_, Eigen::ComputeThinU | Eigen::ComputeThinV);
+      slot->input.resize(rows, cols_);
+    }
+    slot->input = M;
+    slot->svd.compute(slot->input);
+    return slot->svd;
   }
 
  private:
+  struct Slot {
+    Eigen::JacobiSVD<Mat> svd;
+    Mat input;
+  };
   Index cols_;
-  std::vector<std::unique_ptr<Eigen::JacobiSVD<Mat>>> pool_;
+  std::vector<std::unique_ptr<Slot>> pool_;
 };
 
 // ------------------------------------------------------------------ workspace
@@ -214,6 +229,9 @@ struct AvoidanceData {
   Mat N, M;
   Vec target, weight, e, ref;
   coal::DistanceRequest request;
+  // coal::distance's own solver, made once (the free function builds one per call, which
+  // allocates GJK/EPA storage); same shape-shape functions, same results
+  coal::GJKSolver solver{request};
   coal::DistanceResult result, best;
   int n_narrow = 0;
 };
@@ -239,8 +257,7 @@ double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::Matri
     x.noalias() = M.row(0).transpose() * (e[0] / denom);
     return s;
   }
-  auto& svd = pool.get(k);
-  svd.compute(M);
+  const auto& svd = pool.compute(M);
   const auto& S = svd.singularValues();
   const Index r = S.size();
   auto c = coef.head(r);
@@ -268,8 +285,11 @@ inline double query(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles
   const coal::Transform3s T_obs(obs.rotations[k], Vec3(pos.row(k).transpose()));
   res.clear();
   ++ad.n_narrow;
-  return coal::distance(am.capsules[l].geometry.get(), T_link, obs.geometries[k].get(), T_obs,
-                        ad.request, res);
+  static const coal::DistanceFunctionMatrix table;
+  const coal::CollisionGeometry* o1 = am.capsules[l].geometry.get();
+  const coal::CollisionGeometry* o2 = obs.geometries[k].get();
+  return table.distance_matrix[o1->getNodeType()][o2->getNodeType()](o1, T_link, o2, T_obs,
+                                                                     &ad.solver, ad.request, res);
 }
 
 inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::DistanceResult& res,
@@ -344,7 +364,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
     if (joint_limit_velocity(ad.qbuf, am.q_lower, am.q_upper, o.joint_limit_margin,
                              o.joint_limit_gain, ad.v_lim)) {
       ad.tmp.head(rank).noalias() = Vr.transpose() * ad.v_lim;
-      ad.dq_task += ad.v_lim - Vr * ad.tmp.head(rank);
+      ad.dq_task += ad.v_lim;
+      ad.dq_task.noalias() -= Vr * ad.tmp.head(rank);
     }
   }
 
@@ -403,8 +424,10 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           internal::record(ad, ad.cand_link[i], ad.cand_obs[i], d, ad.result, ad.pairs.back());
         }
       }
-      std::stable_sort(ad.pairs.begin(), ad.pairs.end(),
-                       [](const Pair& x, const Pair& y) { return x.distance < y.distance; });
+      // stable insertion sort by distance (few pairs; std::stable_sort would allocate)
+      for (size_t i = 1; i < ad.pairs.size(); ++i)
+        for (size_t j = i; j > 0 && ad.pairs[j].distance < ad.pairs[j - 1].distance; --j)
+          std::swap(ad.pairs[j], ad.pairs[j - 1]);
     }
 
     if (!ad.pairs.empty()) {
@@ -442,8 +465,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           // ---- safety priority: avoidance first, the task in the null space of the rows
           internal::damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
                                          ad.svd_pool, ad.coef, ad.dq_avoid);
-          auto& svdN = ad.svd_pool.get(rows);
-          svdN.compute(N);
+          const auto& svdN = ad.svd_pool.compute(N);
           const auto& SN = svdN.singularValues();
           const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
           Index rN = 0;
