@@ -1,8 +1,11 @@
 """The step through the public API, compiled core vs numpy reference, interleaved.
 
 Each round times one call of every method in a random order; every call gets the next
-configuration and obstacle position of a recorded trajectory (the same sequence for both
-methods), so no cache can help either. Prints medians, p99 and the ratio python/core.
+configuration, task velocity and time of a recorded trajectory (the same sequence for both
+methods), so no cache can help either. Two ways to pass the obstacles: one ``ObstacleSet``
+held by the caller and placed by ``t`` ("set+t", moving obstacles move), or a fresh list of
+new ``Sphere`` objects at the recorded positions on every call ("fresh list"). Prints medians,
+p99 and the ratio python/core.
 
     python benchmarks/core_vs_python.py [--rounds 3000] [--seed 0]
 """
@@ -15,7 +18,7 @@ import time
 import numpy as np
 
 import pinavoid
-from pinavoid.obstacles import Sphere
+from pinavoid.obstacles import ObstacleSet, Sphere
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 from pinavoid.solver import AvoidanceSolver
@@ -45,7 +48,7 @@ def cases():
             ]
             for i in range(len(run.q))
         ]
-        out.append((name, robot, sc.task.kind, o, run.q, xd, obstacles))
+        out.append((name, robot, sc.task.kind, o, run.q, xd, obstacles, sc.obstacles, run.t))
     # the issue's headline case: panda pose task, one sphere, default options
     sc = load_scenario(root + "panda_static_sphere.toml")
     robot = sc.load_robot()
@@ -55,7 +58,17 @@ def cases():
         for i in range(len(run.q))
     ]
     out.append(
-        ("panda_pose_1sphere_default", robot, "pose", None, run.q, np.zeros((len(run.q), 6)), obs1)
+        (
+            "panda_pose_1sphere_default",
+            robot,
+            "pose",
+            None,
+            run.q,
+            np.zeros((len(run.q), 6)),
+            obs1,
+            sc.obstacles,
+            run.t,
+        )
     )
     return out
 
@@ -66,30 +79,37 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    print(f"{'case':28s} {'python µs':>10s} {'p99':>7s} {'core µs':>8s} {'p99':>6s} {'ratio':>6s}")
-    for name, robot, task, o, qs, xds, obstacles in cases():
-        solvers = {
-            "python": AvoidanceSolver(robot, task, o, backend="python"),
-            "core": AvoidanceSolver(robot, task, o, backend="core"),
-        }
-        times = {k: [] for k in solvers}
-        keys = list(solvers)
-        n = len(qs)
-        for r in range(args.rounds):
-            i = r % n
-            q, xd, obs = qs[i], xds[i], obstacles[i]
-            rng.shuffle(keys)
-            for k in keys:
-                s = solvers[k]
-                t0 = time.perf_counter_ns()
-                s.step(q, xd, obs, 0.0)
-                times[k].append(time.perf_counter_ns() - t0)
-        med = {k: np.median(v) / 1e3 for k, v in times.items()}
-        p99 = {k: np.percentile(v, 99) / 1e3 for k, v in times.items()}
-        print(
-            f"{name:28s} {med['python']:10.1f} {p99['python']:7.1f} {med['core']:8.1f} "
-            f"{p99['core']:6.1f} {med['python'] / med['core']:6.1f}"
-        )
+    print(
+        f"{'case':28s} {'obstacles':10s} {'python µs':>10s} {'p99':>7s} {'core µs':>8s} "
+        f"{'p99':>6s} {'ratio':>6s}"
+    )
+    for name, robot, task, o, qs, xds, obstacles, scenario_obs, ts in cases():
+        held = ObstacleSet(scenario_obs)
+        for how in ("set+t", "fresh list"):
+            solvers = {
+                "python": AvoidanceSolver(robot, task, o, backend="python"),
+                "core": AvoidanceSolver(robot, task, o, backend="core"),
+            }
+            times = {k: [] for k in solvers}
+            keys = list(solvers)
+            n = len(qs)
+            for r in range(args.rounds):
+                i = r % n
+                q, xd = qs[i], xds[i]
+                obs, t = (held, float(ts[i])) if how == "set+t" else (obstacles[i], 0.0)
+                rng.shuffle(keys)
+                for k in keys:
+                    s = solvers[k]
+                    t0 = time.perf_counter_ns()
+                    s.step(q, xd, obs, t)
+                    times[k].append(time.perf_counter_ns() - t0)
+            med = {k: np.median(v) / 1e3 for k, v in times.items()}
+            p99 = {k: np.percentile(v, 99) / 1e3 for k, v in times.items()}
+            print(
+                f"{name:28s} {how:10s} {med['python']:10.1f} {p99['python']:7.1f} "
+                f"{med['core']:8.1f} {p99['core']:6.1f} {med['python'] / med['core']:6.1f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import pytest
 from hypothesis import given
 
 import pinavoid
-from pinavoid.obstacles import Box, Capsule, Sphere, as_obstacle_set
+from pinavoid.obstacles import Box, Capsule, ObstacleSet, Sphere, as_obstacle_set
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 from pinavoid.solver import AvoidanceSolver, SolverOptions
@@ -284,3 +284,34 @@ def test_run_reports_progress_and_stops_on_exception(panda):
 
     with pytest.raises(KeyboardInterrupt):
         simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.solver, progress=stop)
+
+
+def test_public_step_validates_like_the_python_step(panda):
+    """The C++-checked fast path: other input types give the same results, bad input the same errors."""
+    obs = ObstacleSet([Sphere(center=[0.45, 0.0, 0.45], radius=0.05, velocity=[0.0, 0.1, 0.0])])
+    py = AvoidanceSolver(panda, "position", backend="python")
+    co = AvoidanceSolver(panda, "position")
+    q = panda.q0.copy()
+    ref = py.step(q, np.array([0.01, 0.0, 0.0]), obs, 0.5).dq
+    for qq, xd, oo, t in (
+        (q, np.array([0.01, 0.0, 0.0]), obs, 0.5),  # fast path
+        (q.tolist(), [0.01, 0, 0], list(obs), 0.5),  # lists: the checked path
+        (tuple(q), (0.01, 0.0, 0.0), obs, np.float64(0.5)),  # other types: checked path
+        (np.stack([q, q], axis=1)[:, 0], np.array([0.01, 0.0, 0.0]), obs, 0.5),  # strided
+    ):
+        np.testing.assert_allclose(co.step(qq, xd, oo, t).dq, ref, rtol=0, atol=1e-12)
+    bad = [
+        (np.full(panda.nq, np.nan), np.zeros(3), obs, 0.0),
+        (q[:-1], np.zeros(3), obs, 0.0),
+        (q, np.array([np.inf, 0.0, 0.0]), obs, 0.0),
+        (q, np.zeros(4), obs, 0.0),
+        (q, np.zeros(3), obs, float("nan")),
+        (q, np.zeros(3), obs, True),
+        (q, np.zeros(3), ["not an obstacle"], 0.0),
+    ]
+    for args in bad:
+        with pytest.raises(pinavoid.PinavoidError) as e_py:
+            py.step(*args)
+        with pytest.raises(type(e_py.value)) as e_core:
+            co.step(*args)
+        assert str(e_core.value) == str(e_py.value)

@@ -474,6 +474,10 @@ class AvoidanceSolver:
         Returns:
             A :class:`StepResult`; ``dq`` is always finite.
         """
+        if self._core is not None:  # float64 vectors and an ObstacleSet: checked in C++
+            res = self._core.try_step(q, xdot, obstacles, t)
+            if res is not None:
+                return res
         q = self.robot.check_q(q)
         xdot = finite_vector("xdot", xdot, self.task_dim)
         t = finite_float("t", t)

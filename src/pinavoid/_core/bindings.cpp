@@ -149,6 +149,20 @@ class Core {
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
   }
 
+  /// The step for the public API: 0 after a step, or 1 (wrong sizes), 2 (q not finite),
+  /// 3 (xdot not finite) without one, so Python raises its own validation errors.
+  int step_checked(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
+                   const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
+                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+    if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+      return 1;
+    if (!q.allFinite()) return 2;
+    if (!xdot.allFinite()) return 3;
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
+    return 0;
+  }
+
   /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
   void run(const Vec& q0, const nb::dict& inputs, const nb::dict& rec, int report_every,
            nb::object progress) {
@@ -240,6 +254,8 @@ NB_MODULE(_ext, m) {
            "bounding_radii"_a)
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "dq_out"_a.noconvert(),
            "diag"_a.noconvert())
+      .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
+           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert())
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);

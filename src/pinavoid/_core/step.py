@@ -9,6 +9,8 @@ returns.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..distance import PairDistance
@@ -121,6 +123,32 @@ class CoreStep:
         self.core.step(q, xdot, pos, vel, dq, self.diag)
         return StepResult(dq, self.diagnostics())
 
+    def try_step(self, q, xdot, obstacles, t) -> StepResult | None:
+        """The public step without Python-side validation, or ``None`` to take the checked path.
+
+        Runs when ``q`` and ``xdot`` are contiguous float64 vectors, ``obstacles`` an
+        :class:`ObstacleSet` and ``t`` a finite number; the core checks sizes and finiteness
+        and steps only if they hold, so invalid input reaches the Python validation (and
+        its errors) unchanged.
+        """
+        if type(obstacles) is not ObstacleSet or type(t) not in (float, int):
+            return None
+        if not math.isfinite(t):
+            return None
+        self._use(obstacles)
+        if obstacles.all_static:
+            pos, vel = obstacles.center0, obstacles.velocity0
+        else:
+            pos, vel = obstacles.positions(t), obstacles.velocities(t)
+        dq = np.empty(self.nv)
+        try:
+            status = self.core.step_checked(q, xdot, pos, vel, dq, self.diag)
+        except TypeError:  # not float64 vectors: let the checked path convert or reject
+            return None
+        if status:
+            return None
+        return StepResult(dq, self.diagnostics())
+
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))
@@ -133,17 +161,18 @@ class CoreStep:
         closest = None
         if v[9] == 1.0:
             li = int(v[11])
+            c = d[14:29].copy()  # one copy; the records' vectors are views of it
             closest = PairDistance(
                 v[10],
                 self.capsules[li].link,
                 li,
                 int(v[12]),
                 int(v[13]),
-                d[14:17].copy(),
-                d[17:20].copy(),
-                d[20:23].copy(),
-                d[23:26].copy(),
-                d[26:29].copy(),
+                c[0:3],
+                c[3:6],
+                c[6:9],
+                c[9:12],
+                c[12:15],
             )
         return StepDiagnostics(
             v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8]
