@@ -13,6 +13,7 @@ from __future__ import annotations
 import glob
 import importlib
 import math
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -124,11 +125,12 @@ def _assert_same(robot, task, options, rng, n_states=25):
         da, db = a.diagnostics, b.diagnostics
         modes.add(da.mode)
         assert (da.mode, da.n_active) == (db.mode, db.n_active)
-        tol = _tolerance(py, da, obs, t) * max(1.0, float(np.abs(a.dq).max()))
-        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=tol)
+        rel = _tolerance(py, da, obs, t)
+        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=rel * max(1.0, np.abs(a.dq).max()))
         for name in ("sigma_min", "damping", "gain_a", "gain_b", "clearance", "scale"):
             x, y = getattr(da, name), getattr(db, name)
-            assert x == y or abs(x - y) <= 1e-12 * max(1.0, abs(x)), (name, x, y)
+            tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
+            assert x == y or abs(x - y) <= tol, (name, x, y)
         assert math.isnan(da.ns_sigma_min) == math.isnan(db.ns_sigma_min)
         if not math.isnan(da.ns_sigma_min):
             assert abs(da.ns_sigma_min - db.ns_sigma_min) <= 1e-12
@@ -160,7 +162,7 @@ def _assert_same(robot, task, options, rng, n_states=25):
 def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
     robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
     options = ALL_OPTIONS[name]
-    rng = np.random.default_rng(abs(hash((robot_name, name))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{robot_name}:{name}".encode()))
     tasks = ("planar",) if robot_name == "planar_3r" else ("planar", "position", "pose")
     modes = set()
     for task in tasks:

@@ -66,6 +66,19 @@ def _obstacle_arrays(obs: ObstacleSet):
     return kinds, params, rot, np.ascontiguousarray(obs.bounding_radii, dtype=float)
 
 
+def _shape_key(obs: ObstacleSet) -> tuple:
+    """What the core's obstacle shapes depend on: kind, dimensions, rotation (not position)."""
+    key = []
+    for o in obs:
+        if isinstance(o, Sphere):
+            key.append((0, o.radius))
+        elif isinstance(o, Capsule):
+            key.append((1, o.radius, o.length, np.asarray(o.rotation, dtype=float).tobytes()))
+        else:
+            key.append((2, tuple(o.size.tolist()), np.asarray(o.rotation, dtype=float).tobytes()))
+    return tuple(key)
+
+
 class CoreStep:
     """The compiled step of one solver (see :class:`~pinavoid.solver.AvoidanceSolver`).
 
@@ -99,6 +112,7 @@ class CoreStep:
         self.run = self._run
         self._obstacles: tuple = ()
         self._obs_set: ObstacleSet | None = None
+        self._shape_key: tuple = ()
 
     def _use(self, obs: ObstacleSet) -> None:
         """Hand the obstacles to the core when they differ from the last call's."""
@@ -108,7 +122,12 @@ class CoreStep:
             a is b for a, b in zip(obs.obstacles, self._obstacles, strict=True)
         )
         if not same or self._obs_set is None:
-            self.core.set_obstacles(*_obstacle_arrays(obs))
+            # new objects of the same shapes (e.g. rebuilt at new positions on every call):
+            # the core's Coal shapes still fit, only the positions (passed per step) differ
+            key = _shape_key(obs)
+            if key != self._shape_key or self._obs_set is None:
+                self.core.set_obstacles(*_obstacle_arrays(obs))
+                self._shape_key = key
             self._obstacles = obs.obstacles
         self._obs_set = obs
 
