@@ -317,3 +317,23 @@ def test_public_step_validates_like_the_python_step(panda):
         with pytest.raises(type(e_py.value)) as e_core:
             co.step(*args)
         assert str(e_core.value) == str(e_py.value)
+
+
+def test_missing_build_falls_back_with_a_warning_and_a_mismatch_raises(panda, monkeypatch):
+    import pinavoid.solver as solver_module
+
+    def not_built():
+        raise pinavoid.CoreUnavailable("the extension is not built")
+
+    monkeypatch.setattr(solver_module, "_load_core", not_built)
+    with pytest.warns(RuntimeWarning, match="not built"):
+        s = AvoidanceSolver(panda, "position")
+    assert s.backend == "python" and "not built" in s.fallback_reason
+
+    def mismatch():
+        raise pinavoid.CoreUnavailable("other pin", built_against="4.1.0", runtime="3.8.0")
+
+    monkeypatch.setattr(solver_module, "_load_core", mismatch)
+    with pytest.raises(pinavoid.CoreUnavailable, match="other pin"):
+        AvoidanceSolver(panda, "position")
+    assert AvoidanceSolver(panda, "position", backend="python").backend == "python"

@@ -32,6 +32,7 @@ function of its arguments only (the solver's Pinocchio data is scratch space).
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import NamedTuple
@@ -41,7 +42,7 @@ import pinocchio as pin
 
 from ._validate import finite_float, finite_vector, positive
 from .distance import DistanceScreen, PairDistance
-from .errors import InvalidInput
+from .errors import CoreUnavailable, InvalidInput
 from .limits import joint_limit_velocity
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
@@ -368,6 +369,14 @@ def _point_jacobian(J6: np.ndarray, r: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- solver
 
 
+def _load_core():
+    """Import the compiled step (raises :class:`~pinavoid.errors.CoreUnavailable`)."""
+    from ._core.step import CoreStep, unsupported
+
+    return CoreStep, unsupported
+
+
+
 class AvoidanceSolver:
     """Obstacle- and singularity-avoiding redundancy resolution for one robot and task.
 
@@ -380,7 +389,9 @@ class AvoidanceSolver:
         backend: ``"core"`` (default: the compiled step, :mod:`pinavoid._core`; options it
             does not implement, ``geometry="mesh"`` and ``formulation="point"``, run the
             Python step) or ``"python"`` (the numpy step, the readable reference).
-            :attr:`backend` tells which one runs.
+            :attr:`backend` tells which one runs and :attr:`fallback_reason` why not the
+            core. A source tree without a build warns and runs the Python step; a core
+            built against another pin raises :class:`~pinavoid.errors.CoreUnavailable`.
     """
 
     def __init__(
@@ -421,12 +432,19 @@ class AvoidanceSolver:
         self.backend = "python"
         self.fallback_reason: str | None = None
         if backend == "core":
-            from ._core.step import CoreStep, unsupported  # loads the extension
-
-            self.fallback_reason = unsupported(self.options, robot)
-            if self.fallback_reason is None:
-                self._core = CoreStep(self)
-                self.backend = "core"
+            try:
+                CoreStep, unsupported = _load_core()
+            except CoreUnavailable as exc:
+                if exc.built_against is not None:
+                    raise  # built against another pin: a broken install, say so
+                # a source tree without a build: the Python step, with a warning
+                warnings.warn(f"{exc}; using the Python step", RuntimeWarning, stacklevel=2)
+                self.fallback_reason = exc.reason
+            else:
+                self.fallback_reason = unsupported(self.options, robot)
+                if self.fallback_reason is None:
+                    self._core = CoreStep(self)
+                    self.backend = "core"
 
     @property
     def task_dim(self) -> int:
