@@ -227,11 +227,23 @@ def test_whole_runs_agree(path, variant):
 
 
 # ---------------------------------------------------------------- selection and errors
-def test_unsupported_options_run_the_python_step(panda):
+def test_unsupported_options_run_the_python_step(panda, monkeypatch):
     for changes in ({"geometry": "mesh"}, {"formulation": "point"}):
         s = AvoidanceSolver(panda, "position", SolverOptions(**changes))
         assert s.backend == "python"
         assert next(iter(changes)) in s.fallback_reason
+    # an option or a choice the core does not know (added to SolverOptions later) is not
+    # silently ignored
+    from pinavoid._core import step as core_step
+
+    monkeypatch.setattr(core_step, "CORE_OPTIONS", core_step.CORE_OPTIONS - {"multi"})
+    s = AvoidanceSolver(panda, "position")
+    assert s.backend == "python" and "'multi'" in s.fallback_reason
+    monkeypatch.undo()
+    monkeypatch.setitem(core_step.CORE_CHOICES, "damping_law", ("linear",))
+    s = AvoidanceSolver(panda, "position", SolverOptions(damping_law="quadratic"))
+    assert s.backend == "python" and "damping_law" in s.fallback_reason
+    assert AvoidanceSolver(panda, "position").backend == "core"
 
 
 def test_unknown_backend_is_rejected(panda):

@@ -10,19 +10,50 @@ returns.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 
 from ..distance import PairDistance
 from ..obstacles import Box, Capsule, ObstacleSet, Sphere
-from ..solver import METHODS, MODES, OPTION_CHOICES, SolverOptions, StepDiagnostics, StepResult
+from ..solver import MODES, SolverOptions, StepDiagnostics, StepResult
 from . import DIAG_SIZE, Core
 
 __all__ = ["CoreStep", "unsupported"]
 
 
+#: The options the core implements, and the values of each choice it knows (in its enum
+#: order). An option or a value added to :class:`SolverOptions` later is not silently
+#: ignored: such options run the Python step until the core learns them.
+CORE_CHOICES = {
+    "method": ("dls+avoid", "pinv+avoid", "dls", "pinv"),
+    "gain_mapping": ("text", "printed"),
+    "gain_profile": ("step", "smooth"),
+    "formulation": ("normal",),
+    "nullspace_reference": ("J1", "pinv"),
+    "multi": ("closest", "all"),
+    "damping_law": ("linear", "quadratic"),
+    "ns_damping_law": ("linear", "quadratic"),
+    "geometry": ("capsule",),
+}
+CORE_NUMBERS = (
+    "d1", "d2", "gain_a", "gain_b", "escape_speed", "sigma0", "c0", "ns_sigma0", "ns_c0",
+    "joint_limit_gain", "rank_tol",
+)  # fmt: skip
+CORE_OPTIONS = frozenset(
+    (*CORE_CHOICES, *CORE_NUMBERS, "obstacle_feedforward", "safety_distance",
+     "joint_limit_margin", "max_joint_speed", "use_velocity_limits")
+)  # fmt: skip
+
+
 def unsupported(options: SolverOptions, robot) -> str | None:
     """Why the compiled step cannot run these options on this robot (``None``: it can)."""
+    unknown = sorted(f.name for f in fields(options) if f.name not in CORE_OPTIONS)
+    if unknown:
+        return f"option {unknown[0]!r} is not implemented in the core"
+    for name, valid in CORE_CHOICES.items():
+        if getattr(options, name) not in valid:
+            return f"{name}={getattr(options, name)!r} is not implemented in the core"
     if options.geometry != "capsule":
         return f"geometry={options.geometry!r} (the core has capsules only)"
     if options.formulation != "normal":
@@ -33,13 +64,9 @@ def unsupported(options: SolverOptions, robot) -> str | None:
 
 
 def core_options(o: SolverOptions) -> dict:
-    """The options as the core reads them (choices as their index in ``OPTION_CHOICES``)."""
-    d = {name: valid.index(getattr(o, name)) for name, valid in OPTION_CHOICES.items()}
-    d["method"] = METHODS.index(o.method)
-    for name in (
-        "d1", "d2", "gain_a", "gain_b", "escape_speed", "sigma0", "c0", "ns_sigma0", "ns_c0",
-        "joint_limit_gain", "rank_tol",
-    ):  # fmt: skip
+    """The options as the core reads them (choices as their index in ``CORE_CHOICES``)."""
+    d = {name: valid.index(getattr(o, name)) for name, valid in CORE_CHOICES.items()}
+    for name in CORE_NUMBERS:
         d[name] = float(getattr(o, name))
     d["obstacle_feedforward"] = bool(o.obstacle_feedforward)
     d["safety"] = o.safety_distance is not None
