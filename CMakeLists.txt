@@ -31,7 +31,8 @@ execute_process(
   OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
 find_package(nanobind CONFIG REQUIRED)
 
-nanobind_add_module(_ext NB_STATIC src/pinavoid/_core/bindings.cpp)
+# NOMINSIZE: nanobind would add -Os, which keeps Eigen's small products out of line
+nanobind_add_module(_ext NB_STATIC NOMINSIZE src/pinavoid/_core/bindings.cpp)
 target_include_directories(_ext PRIVATE src/pinavoid/_core)
 target_link_libraries(_ext PRIVATE pinocchio::pinocchio_default coal::coal
   Boost::python${Python_VERSION_MAJOR}${Python_VERSION_MINOR})
