@@ -58,8 +58,8 @@ def unsupported(options: SolverOptions, robot) -> str | None:
         return f"geometry={options.geometry!r} (the core has capsules only)"
     if options.formulation != "normal":
         return f"formulation={options.formulation!r} (the core has the normal rows only)"
-    if options.joint_limit_margin is not None and robot.nq != robot.nv:
-        return "joint_limit_margin on a robot with nq != nv"
+    if robot.nq != robot.nv:  # the limits and the clamp of the core are per coordinate
+        return f"a robot with nq={robot.nq} != nv={robot.nv}"
     return None
 
 
