@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import (
     ConfigurationError,
+    CoreUnavailable,
     FrameNotFound,
     InvalidInput,
     NumericalError,
@@ -78,6 +79,7 @@ _LAZY: dict[str, str] = {
 
 __all__ = [
     "ConfigurationError",
+    "CoreUnavailable",
     "FrameNotFound",
     "InvalidInput",
     "NumericalError",

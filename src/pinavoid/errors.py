@@ -203,3 +203,19 @@ class NumericalError(PinavoidError):
             f"run {run}: {steps} of {total} steps had non-finite intermediate values "
             "(the solver zeroed their joint velocity); --strict makes this an error"
         )
+
+
+class CoreUnavailable(PinavoidError):
+    """The compiled core cannot be used (not built, or built against another Pinocchio).
+
+    Attributes:
+        reason: what is wrong.
+        built_against: the pin version the extension was compiled against (or ``None``).
+        runtime: the pin version installed now (or ``None``).
+    """
+
+    def __init__(self, reason: str, built_against: str | None = None, runtime: str | None = None):
+        self.reason = reason
+        self.built_against = built_against
+        self.runtime = runtime
+        super().__init__(f"pinavoid core: {reason}")

@@ -47,6 +47,7 @@ passed in explicitly as ``state`` and returned in ``diagnostics.state``.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import NamedTuple
@@ -56,14 +57,16 @@ import pinocchio as pin
 
 from ._validate import finite_float, finite_vector, positive
 from .distance import DistanceScreen, PairDistance
-from .errors import InvalidInput
+from .errors import CoreUnavailable, InvalidInput
 from .limits import joint_limit_velocity
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 
 __all__ = [
+    "BACKENDS",
     "METHODS",
     "MODES",
+    "OPTION_CHOICES",
     "PAPER_LAW",
     "TASK_KINDS",
     "AvoidanceSolver",
@@ -96,6 +99,20 @@ PAPER_LAW = {
     "priority": "switch",
     "feedforward_time_constant": 0.0,
 }
+#: The valid values of every choice option (the first is not always the default).
+OPTION_CHOICES = {
+    "gain_mapping": ("text", "printed"),
+    "gain_profile": ("step", "smooth"),
+    "formulation": ("normal", "point"),
+    "nullspace_reference": ("J1", "pinv"),
+    "multi": ("blend", "closest", "all"),
+    "priority": ("blend", "switch"),
+    "damping_law": ("linear", "quadratic"),
+    "ns_damping_law": ("linear", "quadratic"),
+    "geometry": ("capsule", "mesh"),
+}
+#: Step implementations: the compiled core (default where the options allow) and numpy.
+BACKENDS = ("core", "python")
 
 
 @dataclass(frozen=True)
@@ -200,19 +217,7 @@ class SolverOptions:
     rank_tol: float = 1e-10
 
     def __post_init__(self):
-        choices = {
-            "method": METHODS,
-            "gain_mapping": ("text", "printed"),
-            "gain_profile": ("step", "smooth"),
-            "formulation": ("normal", "point"),
-            "nullspace_reference": ("J1", "pinv"),
-            "multi": ("blend", "closest", "all"),
-            "priority": ("blend", "switch"),
-            "damping_law": ("linear", "quadratic"),
-            "ns_damping_law": ("linear", "quadratic"),
-            "geometry": ("capsule", "mesh"),
-        }
-        for name, valid in choices.items():
+        for name, valid in {"method": METHODS, **OPTION_CHOICES}.items():
             if getattr(self, name) not in valid:
                 raise InvalidInput(
                     f"options.{name}", f"expected one of {list(valid)}, got {getattr(self, name)!r}"
@@ -625,6 +630,13 @@ def _point_jacobian(J6: np.ndarray, r: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- solver
 
 
+def _load_core():
+    """Import the compiled step (raises :class:`~pinavoid.errors.CoreUnavailable`)."""
+    from ._core.step import CoreStep, unsupported
+
+    return CoreStep, unsupported
+
+
 class _Rows(NamedTuple):
     """Avoidance rows of one step (obstacle pairs, then self pairs)."""
 
@@ -642,13 +654,25 @@ class AvoidanceSolver:
             ``"pose"`` (6-D twist of the end-effector frame: linear velocity of its origin
             and angular velocity, both in world axes).
         options: a :class:`SolverOptions` (defaults if omitted).
+        backend: ``"core"`` (default: the compiled step, :mod:`pinavoid._core`; options it
+            does not implement, ``geometry="mesh"`` and ``formulation="point"``, run the
+            Python step) or ``"python"`` (the numpy step, the readable reference).
+            :attr:`backend` tells which one runs and :attr:`fallback_reason` why not the
+            core. A source tree without a build warns and runs the Python step; a core
+            built against another pin raises :class:`~pinavoid.errors.CoreUnavailable`.
 
     Raises:
         InvalidInput: unknown task, options of the wrong type, acceleration limits of the
             wrong length, or ``self_collision=True`` without self-collision pairs support.
     """
 
-    def __init__(self, robot: Robot, task: str = "position", options: SolverOptions | None = None):
+    def __init__(
+        self,
+        robot: Robot,
+        task: str = "position",
+        options: SolverOptions | None = None,
+        backend: str = "core",
+    ):
         if task not in TASK_KINDS:
             raise InvalidInput("task", f"expected one of {list(TASK_KINDS)}, got {task!r}")
         self.robot = robot
@@ -687,6 +711,29 @@ class AvoidanceSolver:
                 )
             self.acceleration_limits = vec
         self.self_screen = self._make_self_screen()
+        if backend not in BACKENDS:
+            raise InvalidInput("backend", f"expected one of {list(BACKENDS)}, got {backend!r}")
+        self._core = None
+        self.backend = "python"
+        self.fallback_reason: str | None = None
+        if backend == "core":
+            try:
+                CoreStep, unsupported = _load_core()
+            except CoreUnavailable as exc:
+                if exc.built_against is not None:
+                    raise  # built against another pin: a broken install, say so
+                # a source tree without a build: the Python step, with a warning
+                warnings.warn(f"{exc}; using the Python step", RuntimeWarning, stacklevel=2)
+                self.fallback_reason = exc.reason
+            else:
+                self.fallback_reason = (
+                    "self-collision rows are not implemented in the core"
+                    if self.self_screen is not None
+                    else unsupported(self.options, robot)
+                )
+                if self.fallback_reason is None:
+                    self._core = CoreStep(self)
+                    self.backend = "core"
 
     def _make_self_screen(self):
         """The self-collision screen, or ``None`` when self-collision avoidance is off."""
@@ -763,6 +810,10 @@ class AvoidanceSolver:
         Returns:
             A :class:`StepResult`; ``dq`` is always finite.
         """
+        if self._core is not None:  # float64 vectors and an ObstacleSet: checked in C++
+            res = self._core.try_step(q, xdot, obstacles, t)
+            if res is not None:
+                return res
         q = self.robot.check_q(q)
         xdot = finite_vector("xdot", xdot, self.task_dim)
         t = finite_float("t", t)
@@ -869,6 +920,20 @@ class AvoidanceSolver:
         t: float,
         state: SolverState | None = None,
     ) -> StepResult:
+        """The step on validated inputs, by the backend in use."""
+        if self._core is not None:
+            return self._core.step(q, xdot, obs, t)
+        return self._step_python(q, xdot, obs, t, state)
+
+    def _step_python(
+        self,
+        q: np.ndarray,
+        xdot: np.ndarray,
+        obs: ObstacleSet,
+        t: float,
+        state: SolverState | None = None,
+    ) -> StepResult:
+        """The numpy step (the reference of the compiled one)."""
         o = self.options
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
