@@ -68,7 +68,9 @@ def unsupported(options: SolverOptions, robot) -> str | None:
         if f.name not in CORE_OPTIONS and not CORE_EQUIVALENT.get(f.name, lambda o: False)(options)
     )
     if unknown:
-        return f"option {unknown[0]}={getattr(options, unknown[0])!r} is not implemented in the core"
+        return (
+            f"option {unknown[0]}={getattr(options, unknown[0])!r} is not implemented in the core"
+        )
     for name, valid in CORE_CHOICES.items():
         if getattr(options, name) not in valid:
             return f"{name}={getattr(options, name)!r} is not implemented in the core"
