@@ -19,13 +19,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 
 import pinavoid
 from pinavoid.obstacles import Box, Capsule, ObstacleSet, Sphere, as_obstacle_set
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
-from pinavoid.solver import AvoidanceSolver, SolverOptions
+from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
 from test_properties import SETTINGS, _load, chains
 
 core = pytest.importorskip("pinavoid._core", reason="the compiled core is not built")
@@ -48,8 +48,26 @@ def _scenario_options() -> dict[str, SolverOptions]:
     return out
 
 
-SCENARIO_OPTIONS = _scenario_options()
-# one change from the defaults for each option the scenarios leave alone
+#: The law the core implements: the paper's (step gains, closest pair, hard safety switch,
+#: unfiltered feed-forward), with every option of it; self-collision rows and the continuous
+#: default law (multi="blend", priority="blend", the feed-forward filter, acceleration
+#: limits) run the Python step (see ``pinavoid._core.step.unsupported``).
+CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
+
+
+def _core_runs(o: SolverOptions) -> bool:
+    from pinavoid._core.step import unsupported
+
+    return unsupported(o.replace(self_collision=False), None) is None
+
+
+_ALL_SCENARIO_OPTIONS = _scenario_options()
+# the scenario option sets the core runs (self-collision off: the core has no self rows)
+SCENARIO_OPTIONS = {
+    k: o.replace(self_collision=False) for k, o in _ALL_SCENARIO_OPTIONS.items() if _core_runs(o)
+}
+PYTHON_ONLY_OPTIONS = {k: o for k, o in _ALL_SCENARIO_OPTIONS.items() if not _core_runs(o)}
+# one change from the core's law for each option the scenarios leave alone
 VARIATIONS = {
     "pinv+avoid": {"method": "pinv+avoid"},
     "dls": {"method": "dls"},
@@ -65,7 +83,7 @@ VARIATIONS = {
 }
 ALL_OPTIONS = {
     **SCENARIO_OPTIONS,
-    **{k: SolverOptions(**v) for k, v in VARIATIONS.items()},
+    **{k: CORE_LAW.replace(**v) for k, v in VARIATIONS.items()},
 }
 
 
@@ -176,6 +194,7 @@ def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
 def test_backends_agree_on_random_chains(chain):
     urdf, _ = chain
     robot = _load(urdf)
+    assume(robot.nq == robot.nv)  # continuous joints (cos/sin pairs) run the Python step
     rng = np.random.default_rng(len(urdf))
     for options in SCENARIO_OPTIONS.values():
         _assert_same(robot, "position", options, rng, n_states=3)
@@ -205,6 +224,10 @@ def test_whole_runs_agree(path, variant):
     robot = sc.load_robot()
     q0 = sc.initial_q(robot)
     o = sc.variants[variant]
+    if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
+        # the continuous law and self-collision run the Python step on both backends
+        assert not _core_runs(o) or robot.nq != robot.nv or o.self_collision is not False
+        pytest.skip("these options run the Python step (see test_the_continuous_law_falls_back)")
     a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
     b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
     dq = np.abs(a.q - b.q).max(axis=1)
@@ -227,9 +250,30 @@ def test_whole_runs_agree(path, variant):
 
 
 # ---------------------------------------------------------------- selection and errors
+def test_the_continuous_law_falls_back_to_the_python_step_and_says_why(panda, r3):
+    """Today's defaults are not in the core yet: they must run the Python step, not a wrong one."""
+    assert PYTHON_ONLY_OPTIONS  # the shipped files use the continuous law
+    from pinavoid._core.step import unsupported
+
+    for name, o in PYTHON_ONLY_OPTIONS.items():
+        assert unsupported(o, None), name
+    assert "not implemented in the core" in AvoidanceSolver(r3, "planar").fallback_reason
+    # the panda (an SRDF, 8 capsules) gets self-collision rows by default
+    s = AvoidanceSolver(panda, "position", CORE_LAW.replace(self_collision=None))
+    assert s.backend == "python" and "self-collision" in s.fallback_reason
+    for changes in (
+        {"priority": "blend", "safety_distance": 0.01},
+        {"feedforward_time_constant": 0.05},
+        {"max_joint_acceleration": 10.0},
+    ):
+        s = AvoidanceSolver(panda, "position", CORE_LAW.replace(**changes))
+        assert s.backend == "python" and next(iter(changes)) in s.fallback_reason, changes
+    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
+
+
 def test_unsupported_options_run_the_python_step(panda, monkeypatch):
     for changes in ({"geometry": "mesh"}, {"formulation": "point"}):
-        s = AvoidanceSolver(panda, "position", SolverOptions(**changes))
+        s = AvoidanceSolver(panda, "position", CORE_LAW.replace(**changes))
         assert s.backend == "python"
         assert next(iter(changes)) in s.fallback_reason
     # an option or a choice the core does not know (added to SolverOptions later) is not
@@ -237,13 +281,13 @@ def test_unsupported_options_run_the_python_step(panda, monkeypatch):
     from pinavoid._core import step as core_step
 
     monkeypatch.setattr(core_step, "CORE_OPTIONS", core_step.CORE_OPTIONS - {"multi"})
-    s = AvoidanceSolver(panda, "position")
-    assert s.backend == "python" and "'multi'" in s.fallback_reason
+    s = AvoidanceSolver(panda, "position", CORE_LAW)
+    assert s.backend == "python" and "multi" in s.fallback_reason
     monkeypatch.undo()
     monkeypatch.setitem(core_step.CORE_CHOICES, "damping_law", ("linear",))
-    s = AvoidanceSolver(panda, "position", SolverOptions(damping_law="quadratic"))
+    s = AvoidanceSolver(panda, "position", CORE_LAW.replace(damping_law="quadratic"))
     assert s.backend == "python" and "damping_law" in s.fallback_reason
-    assert AvoidanceSolver(panda, "position").backend == "core"
+    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
 
 
 def test_unknown_backend_is_rejected(panda):
@@ -263,7 +307,7 @@ def test_pin_version_mismatch_is_a_clear_error(monkeypatch):
 
 
 def test_core_rejects_foreign_objects(panda):
-    s = AvoidanceSolver(panda, "position")
+    s = AvoidanceSolver(panda, "position", CORE_LAW)
     n = len(panda.capsules)
     args = (
         0,
@@ -303,8 +347,9 @@ def test_run_reports_progress_and_stops_on_exception(panda):
 def test_public_step_validates_like_the_python_step(panda):
     """The C++-checked fast path: other input types give the same results, bad input the same errors."""
     obs = ObstacleSet([Sphere(center=[0.45, 0.0, 0.45], radius=0.05, velocity=[0.0, 0.1, 0.0])])
-    py = AvoidanceSolver(panda, "position", backend="python")
-    co = AvoidanceSolver(panda, "position")
+    py = AvoidanceSolver(panda, "position", CORE_LAW, backend="python")
+    co = AvoidanceSolver(panda, "position", CORE_LAW)
+    assert co.backend == "core"
     q = panda.q0.copy()
     ref = py.step(q, np.array([0.01, 0.0, 0.0]), obs, 0.5).dq
     for qq, xd, oo, t in (

@@ -61,7 +61,10 @@ CORE_EQUIVALENT = {
 
 
 def unsupported(options: SolverOptions, robot) -> str | None:
-    """Why the compiled step cannot run these options on this robot (``None``: it can)."""
+    """Why the compiled step cannot run these options on this robot (``None``: it can).
+
+    ``robot=None`` asks about the options alone.
+    """
     unknown = sorted(
         f.name
         for f in fields(options)
@@ -78,7 +81,7 @@ def unsupported(options: SolverOptions, robot) -> str | None:
         return f"geometry={options.geometry!r} (the core has capsules only)"
     if options.formulation != "normal":
         return f"formulation={options.formulation!r} (the core has the normal rows only)"
-    if robot.nq != robot.nv:  # the limits and the clamp of the core are per coordinate
+    if robot is not None and robot.nq != robot.nv:  # the core's limits are per coordinate
         return f"a robot with nq={robot.nq} != nv={robot.nv}"
     return None
 
