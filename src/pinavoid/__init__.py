@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import (
     ConfigurationError,
+    CoreUnavailable,
     FrameNotFound,
     InvalidInput,
     NumericalError,
@@ -84,6 +85,7 @@ _LAZY: dict[str, str] = {
 
 __all__ = [
     "ConfigurationError",
+    "CoreUnavailable",
     "FrameNotFound",
     "InvalidInput",
     "NumericalError",

@@ -1,0 +1,396 @@
+"""The compiled step (``backend="core"``) against the numpy reference (``backend="python"``).
+
+Both backends get the same random states (configuration in the limits, task velocity,
+spheres, capsules and boxes placed near random links, some moving) on the 3R, the Panda, the
+xArm7 and random chains, for every option combination the shipped scenario files use plus one
+variation of every other option; the joint velocity and every diagnostic must agree within
+1e-12 (relative to ``max(1, |dq|)``). Whole scenario runs (the core's run is its C++ loop)
+must record the same series as the Python loop.
+"""
+
+from __future__ import annotations
+
+import glob
+import importlib
+import math
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import assume, given
+
+import pinavoid
+from pinavoid.obstacles import Box, Capsule, ObstacleSet, Sphere, as_obstacle_set
+from pinavoid.scenario import load_scenario
+from pinavoid.simulate import simulate
+from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
+from test_properties import SETTINGS, _load, chains
+
+core = pytest.importorskip("pinavoid._core", reason="the compiled core is not built")
+
+SCENARIOS = sorted(glob.glob(str(Path(pinavoid.__file__).parent / "scenarios" / "*.toml")))
+EPS = np.finfo(float).eps
+
+
+def _scenario_options() -> dict[str, SolverOptions]:
+    """Every distinct (variant) option set of the shipped scenario files, by first user."""
+    out: dict[str, SolverOptions] = {}
+    seen = set()
+    for f in SCENARIOS:
+        sc = load_scenario(f)
+        for v, o in sc.variants.items():
+            key = repr(sorted(o.to_dict().items()))
+            if key not in seen:
+                seen.add(key)
+                out[f"{sc.name}:{v}"] = o
+    return out
+
+
+#: The law the core implements: the paper's (step gains, closest pair, hard safety switch,
+#: unfiltered feed-forward), with every option of it; self-collision rows and the continuous
+#: default law (multi="blend", priority="blend", the feed-forward filter, acceleration
+#: limits) run the Python step (see ``pinavoid._core.step.unsupported``).
+CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
+
+
+def _core_runs(o: SolverOptions) -> bool:
+    from pinavoid._core.step import unsupported
+
+    return unsupported(o.replace(self_collision=False), None) is None
+
+
+_ALL_SCENARIO_OPTIONS = _scenario_options()
+# the scenario option sets the core runs (self-collision off: the core has no self rows)
+SCENARIO_OPTIONS = {
+    k: o.replace(self_collision=False) for k, o in _ALL_SCENARIO_OPTIONS.items() if _core_runs(o)
+}
+PYTHON_ONLY_OPTIONS = {k: o for k, o in _ALL_SCENARIO_OPTIONS.items() if not _core_runs(o)}
+# one change from the core's law for each option the scenarios leave alone
+VARIATIONS = {
+    "pinv+avoid": {"method": "pinv+avoid"},
+    "dls": {"method": "dls"},
+    "printed": {"gain_mapping": "printed"},
+    "smooth": {"gain_profile": "smooth", "multi": "all"},
+    "no_feedforward": {"obstacle_feedforward": False},
+    "ref_pinv": {"nullspace_reference": "pinv", "multi": "all"},
+    "quadratic": {"damping_law": "quadratic", "ns_damping_law": "linear"},
+    "gains": {"gain_a": 0.5, "gain_b": 2.0, "escape_speed": 0.2, "d1": 0.1, "d2": 0.05},
+    "speed_limit": {"max_joint_speed": 0.3, "use_velocity_limits": False},
+    "joint_limits": {"joint_limit_margin": 0.4, "joint_limit_gain": 0.7, "multi": "all"},
+    "safety_closest": {"safety_distance": 0.01},
+}
+ALL_OPTIONS = {
+    **SCENARIO_OPTIONS,
+    **{k: CORE_LAW.replace(**v) for k, v in VARIATIONS.items()},
+}
+
+
+def _random_obstacles(robot, data, rng, n_max=3):
+    """Spheres, capsules and boxes within ~8 cm of random links (most pairs in range)."""
+    obs = []
+    for _ in range(int(rng.integers(0, n_max + 1))):
+        cap = robot.capsules[int(rng.integers(len(robot.capsules)))]
+        c = data.oMf[cap.frame_id].translation + rng.normal(size=3) * 0.08
+        v = rng.normal(size=3) * 0.1 if rng.random() < 0.5 else np.zeros(3)
+        kind = int(rng.integers(3))
+        if kind == 0:
+            obs.append(Sphere(center=c, radius=float(rng.uniform(0.01, 0.05)), velocity=v))
+        elif kind == 1:
+            obs.append(Capsule(c, 0.02, 0.1, axis=rng.normal(size=3)))
+        else:
+            obs.append(Box(c, size=rng.uniform(0.02, 0.1, 3)))
+    return obs
+
+
+def _tolerance(solver, diag, obs, t) -> float:
+    """1e-12, or the conditioning of the safety step's projector when it is worse.
+
+    In ``safety`` mode the task runs in :math:`P_N = I - V_r V_r^\\top` of the avoidance rows;
+    its directions are fixed by the SVD to :math:`\\epsilon\\,\\sigma_1/\\sigma_r` (the smallest
+    singular value kept), so nearly dependent rows (several pairs on neighbouring links) let
+    two correct SVDs differ by more than 1e-12.
+    """
+    if diag.mode != "safety":
+        return 1e-12
+    o = solver.options
+    # the step left its kinematics in solver.data
+    pairs = solver.screen.compute(solver.data, as_obstacle_set(obs), t, o.d1).pairs
+    N = np.array([solver.normal_row(p) for p in pairs if p.distance < o.d1])
+    S = np.linalg.svd(N, compute_uv=False)
+    kept = S[S > o.rank_tol * max(1.0, S[0])]
+    if kept.size == 0:
+        return 1e-12
+    return max(1e-12, 1e3 * EPS * kept[0] / kept[-1])
+
+
+def _assert_same(robot, task, options, rng, n_states=25):
+    py = AvoidanceSolver(robot, task, options, backend="python")
+    co = AvoidanceSolver(robot, task, options)
+    assert co.backend == "core" and py.backend == "python"
+    lo, hi = robot.position_limits
+    data = robot.model.createData()
+    modes = set()
+    for _ in range(n_states):
+        q = rng.uniform(lo, hi)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacements(robot.model, data)
+        obs = _random_obstacles(robot, data, rng)
+        xdot = rng.normal(size=co.task_dim) * 0.1
+        t = float(rng.uniform(0.0, 2.0))
+        a, b = py.step(q, xdot, obs, t), co.step(q, xdot, obs, t)
+        da, db = a.diagnostics, b.diagnostics
+        modes.add(da.mode)
+        assert (da.mode, da.n_active) == (db.mode, db.n_active)
+        rel = _tolerance(py, da, obs, t)
+        np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=rel * max(1.0, np.abs(a.dq).max()))
+        for name in ("sigma_min", "damping", "gain_a", "gain_b", "clearance", "scale"):
+            x, y = getattr(da, name), getattr(db, name)
+            tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
+            assert x == y or abs(x - y) <= tol, (name, x, y)
+        assert math.isnan(da.ns_sigma_min) == math.isnan(db.ns_sigma_min)
+        if not math.isnan(da.ns_sigma_min):
+            assert abs(da.ns_sigma_min - db.ns_sigma_min) <= 1e-12
+        assert (da.closest is None) == (db.closest is None)
+        if da.closest is not None:
+            pa, pb = da.closest, db.closest
+            assert (pa.link, pa.link_index, pa.joint_id, pa.obstacle_index) == (
+                pb.link,
+                pb.link_index,
+                pb.joint_id,
+                pb.obstacle_index,
+            )
+            for name in (
+                "distance",
+                "point_link",
+                "point_link_local",
+                "point_obstacle",
+                "normal",
+                "obstacle_velocity",
+            ):
+                np.testing.assert_allclose(
+                    getattr(pb, name), getattr(pa, name), rtol=0, atol=1e-12, err_msg=name
+                )
+    return modes
+
+
+@pytest.mark.parametrize("name", list(ALL_OPTIONS))
+@pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
+def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
+    robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
+    options = ALL_OPTIONS[name]
+    rng = np.random.default_rng(zlib.crc32(f"{robot_name}:{name}".encode()))
+    tasks = ("planar",) if robot_name == "planar_3r" else ("planar", "position", "pose")
+    modes = set()
+    for task in tasks:
+        modes |= _assert_same(robot, task, options, rng)
+    if options.avoids:  # the random obstacles do reach the avoidance branch
+        assert modes & {"avoiding", "safety"}
+
+
+@SETTINGS
+@given(chains(min_joints=3, max_joints=8))
+def test_backends_agree_on_random_chains(chain):
+    urdf, _ = chain
+    robot = _load(urdf)
+    assume(robot.nq == robot.nv)  # continuous joints (cos/sin pairs) run the Python step
+    rng = np.random.default_rng(len(urdf))
+    for options in SCENARIO_OPTIONS.values():
+        _assert_same(robot, "position", options, rng, n_states=3)
+
+
+# ---------------------------------------------------------------- whole runs
+def _runs():
+    out = []
+    for f in SCENARIOS:
+        sc = load_scenario(f)
+        for v in sc.variants:
+            out.append(pytest.param(f, v, id=f"{sc.name}:{v}"))
+    return out
+
+
+# The plain pseudo-inverse crossing the singularity is chaotic: near sigma_min -> 0 its 1/sigma
+# amplifies the round-off difference of the two SVDs (LAPACK's gesdd and Eigen's Jacobi) until
+# the runs part (here after step ~3340 of 3400,
+# once sigma_min < 0.01: 1e-15 apart at step 3340, 1e-12 at 3360, 0.3 rad at the end). Every damped run agrees throughout.
+DIVERGES = {("paper_singularity", "before")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("path", "variant"), _runs())
+def test_whole_runs_agree(path, variant):
+    sc = load_scenario(path)
+    robot = sc.load_robot()
+    q0 = sc.initial_q(robot)
+    o = sc.variants[variant]
+    if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
+        # the continuous law and self-collision run the Python step on both backends
+        assert not _core_runs(o) or robot.nq != robot.nv or o.self_collision is not False
+        pytest.skip("these options run the Python step (see test_the_continuous_law_falls_back)")
+    a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
+    b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
+    dq = np.abs(a.q - b.q).max(axis=1)
+    if (sc.name, variant) in DIVERGES:
+        # identical until the pseudo-inverse comes within sigma_min < 0.01 of the singularity
+        first = int(np.argmax(a.sigma_min < 0.01))
+        assert first > 0
+        assert dq[:first].max() <= 1e-9
+        return
+    assert dq.max() <= 1e-9, f"runs part at step {int(np.argmax(dq > 1e-9))}"
+    # the core's run is the C++ loop: every recorded series must match the Python loop's
+    assert set(a.series) == set(b.series)
+    for name, x in a.series.items():
+        y = b.series[name]
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        if x.dtype.kind in "iu":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:
+            np.testing.assert_allclose(y, x, rtol=0, atol=1e-9, err_msg=name)
+
+
+# ---------------------------------------------------------------- selection and errors
+def test_the_continuous_law_falls_back_to_the_python_step_and_says_why(panda, r3):
+    """Today's defaults are not in the core yet: they must run the Python step, not a wrong one."""
+    assert PYTHON_ONLY_OPTIONS  # the shipped files use the continuous law
+    from pinavoid._core.step import unsupported
+
+    for name, o in PYTHON_ONLY_OPTIONS.items():
+        assert unsupported(o, None), name
+    assert "not implemented in the core" in AvoidanceSolver(r3, "planar").fallback_reason
+    # the panda (an SRDF, 8 capsules) gets self-collision rows by default
+    s = AvoidanceSolver(panda, "position", CORE_LAW.replace(self_collision=None))
+    assert s.backend == "python" and "self-collision" in s.fallback_reason
+    for changes in (
+        {"priority": "blend", "safety_distance": 0.01},
+        {"feedforward_time_constant": 0.05},
+        {"max_joint_acceleration": 10.0},
+    ):
+        s = AvoidanceSolver(panda, "position", CORE_LAW.replace(**changes))
+        assert s.backend == "python" and next(iter(changes)) in s.fallback_reason, changes
+    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
+
+
+def test_unsupported_options_run_the_python_step(panda, monkeypatch):
+    for changes in ({"geometry": "mesh"}, {"formulation": "point"}):
+        s = AvoidanceSolver(panda, "position", CORE_LAW.replace(**changes))
+        assert s.backend == "python"
+        assert next(iter(changes)) in s.fallback_reason
+    # an option or a choice the core does not know (added to SolverOptions later) is not
+    # silently ignored
+    from pinavoid._core import step as core_step
+
+    monkeypatch.setattr(core_step, "CORE_OPTIONS", core_step.CORE_OPTIONS - {"multi"})
+    s = AvoidanceSolver(panda, "position", CORE_LAW)
+    assert s.backend == "python" and "multi" in s.fallback_reason
+    monkeypatch.undo()
+    monkeypatch.setitem(core_step.CORE_CHOICES, "damping_law", ("linear",))
+    s = AvoidanceSolver(panda, "position", CORE_LAW.replace(damping_law="quadratic"))
+    assert s.backend == "python" and "damping_law" in s.fallback_reason
+    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
+
+
+def test_unknown_backend_is_rejected(panda):
+    with pytest.raises(pinavoid.InvalidInput, match="core"):
+        AvoidanceSolver(panda, "position", backend="fortran")
+
+
+def test_pin_version_mismatch_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(pin, "__version__", "3.8.0")
+    with pytest.raises(pinavoid.CoreUnavailable) as err:
+        importlib.reload(core)
+    assert err.value.built_against == core.BUILT_PIN_VERSION
+    assert err.value.runtime == "3.8.0"
+    assert "pin==" in str(err.value)
+    monkeypatch.undo()
+    importlib.reload(core)
+
+
+def test_core_rejects_foreign_objects(panda):
+    s = AvoidanceSolver(panda, "position", CORE_LAW)
+    n = len(panda.capsules)
+    args = (
+        0,
+        3,
+        np.zeros(n, dtype=np.int32),
+        np.zeros(n, dtype=np.int32),
+        np.zeros((n, 9)),
+        np.zeros((n, 3)),
+        np.ones(n),
+        np.ones(n),
+        np.ones(panda.nv),
+        -np.ones(panda.nv),
+        np.ones(panda.nv),
+        {},
+    )
+    with pytest.raises(TypeError, match=r"pinocchio\.Model"):
+        core.Core(object(), s.data, *args)
+    with pytest.raises(TypeError, match=r"pinocchio\.Data"):
+        core.Core(s.model, s.model, *args)
+
+
+def test_run_reports_progress_and_stops_on_exception(panda):
+    sc = load_scenario(SCENARIOS[0])
+    robot = sc.load_robot()
+    seen = []
+    simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.solver, progress=seen.append)
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and len(seen) >= 10
+
+    def stop(frac):
+        if frac > 0.3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.solver, progress=stop)
+
+
+def test_public_step_validates_like_the_python_step(panda):
+    """The C++-checked fast path: other input types give the same results, bad input the same errors."""
+    obs = ObstacleSet([Sphere(center=[0.45, 0.0, 0.45], radius=0.05, velocity=[0.0, 0.1, 0.0])])
+    py = AvoidanceSolver(panda, "position", CORE_LAW, backend="python")
+    co = AvoidanceSolver(panda, "position", CORE_LAW)
+    assert co.backend == "core"
+    q = panda.q0.copy()
+    ref = py.step(q, np.array([0.01, 0.0, 0.0]), obs, 0.5).dq
+    for qq, xd, oo, t in (
+        (q, np.array([0.01, 0.0, 0.0]), obs, 0.5),  # fast path
+        (q.tolist(), [0.01, 0, 0], list(obs), 0.5),  # lists: the checked path
+        (tuple(q), (0.01, 0.0, 0.0), obs, np.float64(0.5)),  # other types: checked path
+        (np.stack([q, q], axis=1)[:, 0], np.array([0.01, 0.0, 0.0]), obs, 0.5),  # strided
+    ):
+        np.testing.assert_allclose(co.step(qq, xd, oo, t).dq, ref, rtol=0, atol=1e-12)
+    bad = [
+        (np.full(panda.nq, np.nan), np.zeros(3), obs, 0.0),
+        (q[:-1], np.zeros(3), obs, 0.0),
+        (q, np.array([np.inf, 0.0, 0.0]), obs, 0.0),
+        (q, np.zeros(4), obs, 0.0),
+        (q, np.zeros(3), obs, float("nan")),
+        (q, np.zeros(3), obs, True),
+        (q, np.zeros(3), ["not an obstacle"], 0.0),
+    ]
+    for args in bad:
+        with pytest.raises(pinavoid.PinavoidError) as e_py:
+            py.step(*args)
+        with pytest.raises(type(e_py.value)) as e_core:
+            co.step(*args)
+        assert str(e_core.value) == str(e_py.value)
+
+
+def test_missing_build_falls_back_with_a_warning_and_a_mismatch_raises(panda, monkeypatch):
+    import pinavoid.solver as solver_module
+
+    def not_built():
+        raise pinavoid.CoreUnavailable("the extension is not built")
+
+    monkeypatch.setattr(solver_module, "_load_core", not_built)
+    with pytest.warns(RuntimeWarning, match="not built"):
+        s = AvoidanceSolver(panda, "position")
+    assert s.backend == "python" and "not built" in s.fallback_reason
+
+    def mismatch():
+        raise pinavoid.CoreUnavailable("other pin", built_against="4.1.0", runtime="3.8.0")
+
+    monkeypatch.setattr(solver_module, "_load_core", mismatch)
+    with pytest.raises(pinavoid.CoreUnavailable, match="other pin"):
+        AvoidanceSolver(panda, "position")
+    assert AvoidanceSolver(panda, "position", backend="python").backend == "python"
