@@ -21,7 +21,7 @@ import pinavoid
 from pinavoid.obstacles import ObstacleSet, Sphere
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
-from pinavoid.solver import AvoidanceSolver
+from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
 
 
 def cases():
@@ -35,7 +35,8 @@ def cases():
     ):
         sc = load_scenario(root + file)
         robot = sc.load_robot()
-        o = sc.variants[variant]
+        # the law the core implements (the continuous default and self rows run in Python)
+        o = sc.variants[variant].replace(**PAPER_LAW, self_collision=False)
         run = simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, o, backend="python")
         xdots = np.diff(run.ee_ref, axis=0, prepend=run.ee_ref[:1]) / sc.task.dt
         dim = len(AvoidanceSolver(robot, sc.task.kind, o, backend="python").rows)
@@ -49,7 +50,7 @@ def cases():
             for i in range(len(run.q))
         ]
         out.append((name, robot, sc.task.kind, o, run.q, xd, obstacles, sc.obstacles, run.t))
-    # the headline case: panda pose task, one sphere, default options
+    # the headline case: panda pose task, one sphere, the core's (paper) law
     sc = load_scenario(root + "panda_static_sphere.toml")
     robot = sc.load_robot()
     run = simulate(robot, sc.task, sc.initial_q(robot), sc.obstacles, sc.variants["after"])
@@ -59,10 +60,10 @@ def cases():
     ]
     out.append(
         (
-            "panda_pose_1sphere_default",
+            "panda_pose_1sphere_paperlaw",
             robot,
             "pose",
-            None,
+            SolverOptions(**PAPER_LAW, self_collision=False),
             run.q,
             np.zeros((len(run.q), 6)),
             obs1,
@@ -90,6 +91,10 @@ def main() -> None:
                 "python": AvoidanceSolver(robot, task, o, backend="python"),
                 "core": AvoidanceSolver(robot, task, o, backend="core"),
             }
+            if solvers["core"].backend != "core":
+                raise SystemExit(
+                    f"{name}: the core does not run: {solvers['core'].fallback_reason}"
+                )
             times = {k: [] for k in solvers}
             keys = list(solvers)
             n = len(qs)
