@@ -211,3 +211,29 @@ def test_bad_input_is_refused(panda):
         Target.point([0, 0, 0], gain=-1.0)
     with pytest.raises(InvalidInput, match="task"):
         Controller(panda, "joint")
+
+
+def test_simulate_is_the_controller_loop(panda):
+    """simulate = Controller.step per sample, with the task's reference as the target."""
+    from pinavoid import Task, simulate
+
+    opts = SolverOptions(max_joint_acceleration=5.0, self_collision=False)
+    task = Task(
+        "pose", velocity=[0.0, 0.05, 0.0, 0.0, 0.0, 0.2], duration=0.3, dt=0.01, feedback_gain=2.0
+    )
+    sphere = Sphere(panda.capsule_segments(panda.q0)[3].mean(axis=0) + [0, 0.16, 0], 0.05)
+    run = simulate(panda, task, panda.q0, [sphere], opts, backend="python")
+    ctrl = Controller(panda, "pose", opts, dt=0.01, obstacles=[sphere], backend="python")
+    M0 = panda.frame_placement(panda.q0)
+    q = panda.q0.copy()
+    for i, t in enumerate(run.t):
+        x_ref = M0.translation + np.array([0.0, 0.05, 0.0]) * t
+        R_ref = pin.exp3(np.array([0.0, 0.0, 0.2]) * t) @ M0.rotation
+        out = ctrl.step(q, Target(x_ref, R_ref, task.velocity, 2.0), t=t)
+        np.testing.assert_allclose(run.q[i], q, atol=1e-12)
+        np.testing.assert_allclose(run.clearance[i], out.diagnostics.clearance, atol=1e-12)
+        np.testing.assert_allclose(
+            run.series["orientation_error"][i], out.diagnostics.orientation_error, atol=1e-9
+        )
+        q = out.q_next
+    assert np.isfinite(run.clearance).all()  # the true clearance at every sample

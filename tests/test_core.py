@@ -13,6 +13,7 @@ from __future__ import annotations
 import glob
 import importlib
 import math
+import os
 import zlib
 from pathlib import Path
 
@@ -28,7 +29,12 @@ from pinavoid.simulate import simulate
 from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
 from test_properties import SETTINGS, _load, chains
 
-core = pytest.importorskip("pinavoid._core", reason="the compiled core is not built")
+try:
+    import pinavoid._core as core
+except (ImportError, pinavoid.CoreUnavailable) as exc:  # a source tree without a build
+    if os.environ.get("CI"):
+        raise  # CI installs the project: the core must be there
+    pytest.skip(f"the compiled core is not usable: {exc}", allow_module_level=True)
 
 SCENARIOS = sorted(glob.glob(str(Path(pinavoid.__file__).parent / "scenarios" / "*.toml")))
 EPS = np.finfo(float).eps

@@ -202,3 +202,39 @@ def test_cli_run_log_has_no_carriage_returns(recorded):
     _, _, proc = recorded  # stderr is a pipe here, as in CI
     assert "\r" not in proc.stderr
     assert "with_ball/after" in proc.stderr and "100.0%" in proc.stderr
+
+
+def test_step_counts_and_orientation_error(recorded):
+    """samples = steps + 1 = what mode_fraction is over; pose runs report |log3(R_ref R^T)|."""
+    import pinocchio as pin
+
+    from pinavoid import Trajectory
+
+    _, out, _ = recorded
+    summary = json.loads((out / "summary.json").read_text())
+    for sc, variants in summary["runs"].items():
+        for variant, s in variants.items():
+            traj = Trajectory.load(out / f"{sc}_{variant}.npz")
+            assert s["samples"] == len(traj.t) == s["steps"] + 1
+            modes = traj.series["mode"]
+            for i, name in enumerate(("tracking", "avoiding", "safety", "plain")):
+                assert s["mode_fraction"][name] * s["samples"] == pytest.approx(
+                    np.count_nonzero(modes == i)
+                )
+            if s["task"]["kind"] != "pose":
+                assert s["max_orientation_error_rad"] is None
+                continue
+            # independent: the rotation angle from the trace, R_ref = exp(w t) R0
+            robot = traj.robot()
+            w = np.array(s["task"]["velocity"][3:])
+            R0 = robot.frame_placement(traj.q[0]).rotation
+            angles = []
+            for q, t in zip(traj.q, traj.t, strict=True):
+                R = robot.frame_placement(q).rotation
+                R_ref = pin.exp3(w * t) @ R0
+                c = (np.trace(R_ref @ R.T) - 1.0) / 2.0
+                angles.append(np.arccos(np.clip(c, -1.0, 1.0)))
+            assert s["max_orientation_error_rad"] == pytest.approx(max(angles), abs=1e-7)
+            assert s["final_orientation_error_rad"] == pytest.approx(angles[-1], abs=1e-7)
+            if variant == "before":  # feed-forward twist + feedback: a small, non-zero error
+                assert s["max_orientation_error_rad"] < 1e-3

@@ -156,6 +156,8 @@ class ControlDiagnostics(NamedTuple):
             a rotation).
         xdot: commanded task velocity (feedback included), shape (m,).
         position_clamped: the position limits (or the braking bound) changed the velocity.
+        dq_requested: the solver's velocity before the braking bound and the position
+            limits, shape (nv,) [rad/s].
         solver: the solver's :class:`~pinavoid.solver.StepDiagnostics` (mode, damping,
             gains, speed and acceleration scales, ...).
     """
@@ -168,6 +170,7 @@ class ControlDiagnostics(NamedTuple):
     orientation_error: float
     xdot: np.ndarray
     position_clamped: bool
+    dq_requested: np.ndarray
     solver: StepDiagnostics
 
 
@@ -229,6 +232,8 @@ class Controller:
         obstacles: the obstacles (shapes; their motion is used when no positions are
             sensed), a list, one, or an :class:`~pinavoid.obstacles.ObstacleSet`.
         enforce_position_limits: clip the velocity at the position limits (default).
+        backend: the solver's step implementation, ``"core"`` (compiled, default) or
+            ``"python"`` (see :class:`~pinavoid.solver.AvoidanceSolver`).
 
     Attributes:
         solver: the :class:`~pinavoid.solver.AvoidanceSolver` (its ``data`` holds the
@@ -244,13 +249,14 @@ class Controller:
         dt: float = 0.01,
         obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None = None,
         enforce_position_limits: bool = True,
+        backend: str = "core",
     ):
         if task not in TASK_KINDS:
             raise InvalidInput("task", f"expected one of {list(TASK_KINDS)}, got {task!r}")
         self.robot = robot
         self.task = task
         self.dt = positive("dt", dt)
-        self.solver = AvoidanceSolver(robot, task, options)
+        self.solver = AvoidanceSolver(robot, task, options, backend=backend)
         self.obstacles = as_obstacle_set(obstacles)
         self.enforce_position_limits = bool(enforce_position_limits)
         self._p_dim = 2 if task == "planar" else 3
@@ -416,7 +422,7 @@ class Controller:
             dq_out,
             q_next,
             ControlDiagnostics(
-                t, clearance, pair, diag.self_clearance, p_err, r_err, xdot, clamped, diag
+                t, clearance, pair, diag.self_clearance, p_err, r_err, xdot, clamped, dq, diag
             ),
         )
 

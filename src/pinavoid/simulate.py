@@ -8,7 +8,10 @@ At each step :math:`t_i = i\,\Delta t` the commanded task velocity is
 
 (:math:`K = 0` is the paper's open loop), the solver returns :math:`\dot q_i`, and
 :math:`q_{i+1} = \mathrm{integrate}(q_i, \dot q_i \Delta t)` (``pin.integrate``), clamped
-to the URDF position limits when ``enforce_position_limits`` is on.
+to the URDF position limits when ``enforce_position_limits`` is on. Each step is one
+:meth:`pinavoid.controller.Controller.step` (the public closed-loop layer: the feedback,
+the solver state, the limits and the integration live there); with the compiled core the
+same loop runs in C++ (``pinavoid._core``, recorded identically).
 """
 
 from __future__ import annotations
@@ -24,11 +27,11 @@ import pinocchio as pin
 
 from . import bounds
 from ._validate import finite_vector, positive
+from .controller import Controller, Target
 from .errors import ConfigurationError, InvalidInput
-from .limits import clamp_step_q
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set, obstacle_to_dict
 from .robot import Robot
-from .solver import MODES, TASK_KINDS, AvoidanceSolver, SolverOptions
+from .solver import MODES, TASK_KINDS, SolverOptions
 from .trajectory import Trajectory
 
 __all__ = ["Task", "joint_accelerations", "q0_limit_violations", "simulate", "summarize"]
@@ -228,8 +231,12 @@ def summarize(traj: Trajectory, joint_names: Sequence[str] | None = None) -> dic
         ``mode_switches``, ``closest_pair_switches``, ``min_self_clearance_m`` [m]
         (``None`` when the run records no finite self-clearance), ``nonfinite_steps``
         (steps the solver flagged non-finite; 0 when not recorded),
-        ``max_tracking_error_m``, ``final_tracking_error_m``, ``duration_s``, ``steps`` and
-        the fraction of steps in each mode.
+        ``max_tracking_error_m``, ``final_tracking_error_m``,
+        ``max_orientation_error_rad`` and ``final_orientation_error_rad`` (pose tasks:
+        :math:`\|\log_3(R_{ref} R^\top)\|` [rad], from the ``orientation_error`` series;
+        ``None`` otherwise), ``duration_s``, ``steps`` (integration steps), ``samples``
+        (recorded samples, ``steps + 1``: t = 0 ... duration) and ``mode_fraction``, the
+        fraction of the samples in each mode.
     """
     s = traj.series
     clearance = s["clearance"]
@@ -256,6 +263,8 @@ def summarize(traj: Trajectory, joint_names: Sequence[str] | None = None) -> dic
     both = (link[1:] >= 0) & (link[:-1] >= 0)
     changed = (link[1:] != link[:-1]) | (obst[1:] != obst[:-1])
     nonfinite = s.get("nonfinite")
+    ori = s.get("orientation_error")  # pose tasks only
+    ori = np.asarray(ori, dtype=float) if ori is not None and len(ori) else None
     return {
         "min_clearance_m": min_clear,
         "collided": bool(min_clear is not None and min_clear < 0.0),
@@ -270,8 +279,11 @@ def summarize(traj: Trajectory, joint_names: Sequence[str] | None = None) -> dic
         "nonfinite_steps": 0 if nonfinite is None else int(np.count_nonzero(nonfinite)),
         "max_tracking_error_m": float(np.max(err)),
         "final_tracking_error_m": float(err[-1]),
+        "max_orientation_error_rad": None if ori is None else float(np.max(ori)),
+        "final_orientation_error_rad": None if ori is None else float(ori[-1]),
         "duration_s": float(s["t"][-1] - s["t"][0]),
         "steps": int(len(s["t"]) - 1),
+        "samples": len(s["t"]),
         "mode_fraction": frac,
     }
 
@@ -307,7 +319,17 @@ def simulate(
     q = robot.check_q(q0, "q0")
     obs = as_obstacle_set(obstacles)
     options = options if options is not None else SolverOptions()
-    solver = AvoidanceSolver(robot, task.kind, options, backend=backend)
+    # the public closed-loop layer: feedback, solver state, limits and pin.integrate inside
+    ctrl = Controller(
+        robot,
+        task.kind,
+        options,
+        dt=task.dt,
+        obstacles=obs,
+        enforce_position_limits=task.enforce_position_limits,
+        backend=backend,
+    )
+    solver = ctrl.solver
     model, data = robot.model, solver.data
     n = bounds.check_run("simulate", task, robot.nq, robot.nv, len(obs))  # before allocating
     if task.enforce_position_limits:
@@ -336,16 +358,10 @@ def simulate(
         "self_clearance": np.full(n + 1, np.nan),
         "nonfinite": np.zeros(n + 1, dtype=bool),
     }
-    state = None  # the solver's memory (previous executed dq, filtered obstacle velocities)
-    # per-DOF limits: unbounded joints (continuous, mimic, multi-DOF) are never clamped
-    limits = robot.dof_limits
-    clamp = task.enforce_position_limits and bool(limits.bounded.any())
     fid = robot.ee_frame_id
     pin.forwardKinematics(model, data, q)
     M0 = pin.updateFramePlacement(model, data, fid)
     x0, R0 = M0.translation.copy(), M0.rotation.copy()
-    K = task.feedback_gain
-    p_dim = 2 if task.kind == "planar" else 3
     mode_code = {name: i for i, name in enumerate(MODES)}
     report_every = max(1, (n + 1) // 20)
     wall0 = time.perf_counter()
@@ -354,22 +370,16 @@ def simulate(
         n_loop = -1
     else:
         n_loop = n
+    pose = task.kind == "pose"
     for i in range(n_loop + 1):
         t = i * dt
         x_ref, R_ref, v_ref = task.reference(t, x0, R0)
-        xdot = v_ref.copy()
-        # the solver's step computes kinematics into `data`; read the state after it
-        res = solver._step(
-            q,
-            xdot if K == 0 else _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, task.kind),
-            obs,
-            t,
-            state,
-        )
-        dq, diag = res
-        if clamp and i < n:
-            dq = clamp_step_q(model, q, dq, dt, limits)  # the recorded dq is the one executed
-        state = diag.state._replace(dq=dq) if diag.state is not None else None
+        target = Target(x_ref, R_ref if pose else None, v_ref, task.feedback_gain)
+        out = ctrl.step(q, target, t=t)  # leaves q's kinematics in `data`
+        d = out.diagnostics
+        diag = d.solver
+        # the last sample's velocity is never executed: recorded as the solver gave it
+        dq = out.dq if i < n else d.dq_requested
         rec["self_clearance"][i] = diag.self_clearance
         rec["nonfinite"][i] = diag.nonfinite
         M = data.oMf[fid]
@@ -385,9 +395,7 @@ def simulate(
         rec["mode"][i] = mode_code[diag.mode]
         if k_obs:
             rec["obstacle_pos"][i] = obs.positions(t)
-            pair = diag.closest  # the closest pair when one is within the activation distance
-            if pair is None:  # the step left q's kinematics (frames included) in `data`
-                pair, _ = solver.screen.closest(data, obs, t)
+            pair = d.closest  # the true closest pair, also beyond the activation distance
             if pair is not None:
                 rec["clearance"][i] = pair.distance
                 rec["link_index"][i] = pair.link_index
@@ -395,12 +403,11 @@ def simulate(
                 rec["point_s"][i] = pair.point_link
                 rec["point_obstacle"][i] = pair.point_obstacle
         if i < n:
-            q = pin.integrate(model, q, dq * dt)
-            if clamp:
-                # guard against rounding in q + dq*dt (clamp_step_q already kept the step inside)
-                q = robot.clip_to_limits(q)
+            q = out.q_next
         if progress is not None and (i % report_every == 0 or i == n):
             progress(i / n if n else 1.0)
+    if pose:
+        rec["orientation_error"] = _orientation_errors(robot, task, rec["q"], rec["t"], x0, R0)
     wall = time.perf_counter() - wall0
     rec["ddq"] = joint_accelerations(rec["dq"], rec["t"])
     traj = Trajectory(rec, {})
@@ -495,13 +502,15 @@ def _run_core(solver, task, q0, x0, R0, obs, rec, report_every, progress) -> Non
         rec["obstacle_pos"][:] = pos
 
 
-def _with_feedback(solver, q, xdot, x_ref, R_ref, K, p_dim, kind) -> np.ndarray:
-    """Closed-loop command: reference velocity plus K times the pose error."""
-    M = solver.robot.frame_placement(q)
-    out = xdot.copy()
-    out[:p_dim] += K * (x_ref[:p_dim] - M.translation[:p_dim])
-    if kind == "pose":
-        out[3:6] += K * pin.log3(R_ref @ M.rotation.T)
+def _orientation_errors(robot: Robot, task: Task, qs, ts, x0, R0) -> np.ndarray:
+    r"""Orientation error :math:`\|\log_3(R_{ref}(t_i) R(q_i)^\top)\|` of every sample, shape (N,) [rad]."""
+    model, data = robot.model, robot.model.createData()
+    out = np.empty(len(ts))
+    for i, (q, t) in enumerate(zip(qs, ts, strict=True)):
+        pin.forwardKinematics(model, data, q)
+        R = pin.updateFramePlacement(model, data, robot.ee_frame_id).rotation
+        _, R_ref, _ = task.reference(float(t), x0, R0)
+        out[i] = float(np.linalg.norm(pin.log3(R_ref @ R.T)))
     return out
 
 
