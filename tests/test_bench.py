@@ -1,26 +1,23 @@
-"""The benchmark's cases run, and every compared method agrees (no timing assertions)."""
+"""The benchmark's cases run, its inputs are fair, and every compared method agrees.
+
+No test asserts a time: the timings are only checked to exist; what is checked is that
+the methods compute the same thing on the same (moving) inputs.
+"""
 
 import argparse
 import json
 import math
+import os
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from pinavoid import bench
+from pinavoid.bench.baselines import BruteForce
 from pinavoid.distance import DistanceScreen, brute_force_distances
-
-
-@pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    """One quick run, peers included when installed, JSON and plot written."""
-    out = tmp_path_factory.mktemp("bench")
-    peers = all(_has(m) for m in ("pink", "mink", "mujoco", "qpsolvers"))
-    args = argparse.Namespace(
-        quick=True, json=str(out / "b.json"), plot=str(out / "b.png"), no_peers=not peers
-    )
-    assert bench.main(args) == 0
-    return json.loads((out / "b.json").read_text()), out
+from pinavoid.obstacles import ObstacleSet
+from pinavoid.solver import AvoidanceSolver, SolverOptions
 
 
 def _has(mod: str) -> bool:
@@ -31,61 +28,168 @@ def _has(mod: str) -> bool:
     return True
 
 
+PEERS = all(_has(m) for m in ("pink", "mink", "mujoco", "qpsolvers"))
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """One quick run, peers included when installed, JSON and plot written."""
+    out = tmp_path_factory.mktemp("bench")
+    args = argparse.Namespace(
+        quick=True, json=str(out / "b.json"), plot=str(out / "b.png"), no_peers=not PEERS
+    )
+    assert bench.main(args) == 0
+    return json.loads((out / "b.json").read_text()), out
+
+
 def test_quick_run_writes_json_and_plot(quick):
     r, out = quick
     assert (out / "b.png").stat().st_size > 0
-    assert {"machine", "step", "screen", "throughput", "targets"} <= set(r)
+    assert {"machine", "step", "screen", "throughput", "targets", "peers"} <= set(r)
     for s in r["step"] + [t for row in r["screen"] for t in row["timing"].values()]:
         assert s["reps"] > 0 and s["median_us"] > 0
+    for t in r["targets"]:
+        assert {"target", "value", "limit", "met"} <= set(t)
 
 
-def test_every_step_case_returns_a_finite_avoiding_step(quick):
+def test_step_rows_run_the_backend_they_say(quick, panda):
+    """Core-law rows run the core when it is built; default options run the Python step."""
     r, _ = quick
+    core_runs = AvoidanceSolver(panda, "pose", bench.steps.CORE_LAW).backend == "core"
     for s in r["step"]:
         assert s["dq_finite"], s["case"]
-        assert s["mode"] == "avoiding", s["case"]
+        assert s["avoiding_fraction"] > 0.5, s["case"]  # the moving sphere stays in range
+        if s["backend_requested"] == "python":
+            assert s["backend"] == "python"
+        elif s["law"] == "core law":
+            assert s["backend"] == ("core" if core_runs else "python"), s["case"]
+    by = {s["case"]: s for s in r["step"]}
+    default = AvoidanceSolver(panda, "pose", SolverOptions())
+    assert by["panda_pose_1_spheres/default"]["backend"] == default.backend
+    assert by["panda_pose_1_spheres/default"]["fallback_reason"] == default.fallback_reason
 
 
-def test_screen_and_brute_force_agree_on_the_minimum_distance(quick):
+def test_screen_and_cpp_brute_force_agree_on_every_state(quick):
     r, _ = quick
     for row in r["screen"]:
         d = row["min_distance_m"]
-        assert d["screen"] > 0  # the scene is collision-free
-        assert d["screen"] == pytest.approx(d["brute_force"], abs=1e-9)
-        # Coal 3.0's broad phase returns the last pair evaluated, not the closest, once
-        # several objects are near (coal PR #885): it is compared where it is right
-        if row["n_obstacles"] == 1:
-            assert d["screen"] == pytest.approx(d["broadphase"], abs=1e-9)
-        assert row["broadphase_correct"] == (abs(d["broadphase"] - d["brute_force"]) < 1e-9)
+        assert d["screen"] > 0  # the scene is collision-free along the trajectory
+        assert row["max_abs_error_screen_vs_brute_m"] < 1e-9
         assert row["pairs_within"]["screen"] == row["pairs_within"]["brute_force"]
-        assert row["narrow_calls"]["screen_min"] <= row["narrow_calls"]["brute_min"]
+        assert row["narrow_calls"]["screen_min"] <= row["narrow_calls"]["brute"]
 
 
-def test_peers_return_valid_steps_and_the_same_minimum_distance(quick):
+def test_cpp_brute_force_places_the_moving_sphere(panda):
+    """The pin.computeDistances baseline equals a plain loop over pairs at moving states."""
+    traj = bench.arm_trajectory(panda)
+    obs = bench.panda_scene(panda, 30)
+    bf = BruteForce(panda, obs)
+    for k in (0, 37, 121):
+        data = panda.model.createData()
+        pin.forwardKinematics(panda.model, data, traj.q[k])
+        ref = brute_force_distances(panda, traj.q[k], obs, traj.t[k]).min()
+        assert bf.min_distance(data, obs, float(traj.t[k])) == pytest.approx(ref, abs=1e-12)
+        within = (brute_force_distances(panda, traj.q[k], obs, traj.t[k]) <= 0.03).sum()
+        assert bf.n_within(data, obs, float(traj.t[k]), 0.03) == within
+
+
+def test_trajectory_keeps_the_sphere_near_the_arm_and_moving(panda):
+    traj = bench.arm_trajectory(panda)
+    assert len({tuple(q) for q in traj.q}) == len(traj.q)  # a new configuration every call
+    assert len({tuple(p) for p in traj.sphere}) == len(traj.q)  # and a new obstacle position
+    sphere = ObstacleSet([traj.moving_sphere()])
+    n = len(traj.q)
+    for k in (0, 20, 57, 150):
+        d = brute_force_distances(panda, traj.q[k], sphere, traj.t[k]).min()
+        assert d == pytest.approx(0.02 + 0.005 * math.sin(6 * math.pi * k / n), abs=1e-4)
+
+
+@pytest.mark.skipif(not PEERS, reason="pink/mink not installed")
+def test_peers_see_the_moving_sphere_on_every_call(panda):
+    """Pink's barrier and mink's limit get the sample's q and sphere (no stale cache)."""
+    from pinavoid.bench.peer_mink import MinkPeer
+    from pinavoid.bench.peer_pink import PinkPeer
+
+    traj = bench.arm_trajectory(panda)
+    pink, mink = PinkPeer(panda, traj, True, "quadprog"), MinkPeer(panda, traj, "quadprog")
+    sphere = ObstacleSet([traj.moving_sphere()])
+    for k in (0, 57, 123, 57):
+        ref = brute_force_distances(panda, traj.q[k], sphere, traj.t[k]).min()
+        assert pink.min_distance(k) == pytest.approx(ref, abs=1e-9)
+        assert mink.min_distance(k) == pytest.approx(ref, abs=1e-9)
+        assert np.all(np.isfinite(pink(k))) and np.all(np.isfinite(mink(k)))
+
+
+def test_peers_rows_and_ratios(quick):
     r, _ = quick
     if r["peers"] is None:
         pytest.skip("pink/mink not installed")
     rows = {x["method"]: x for x in r["peers"]["rows"]}
+    assert {"pinavoid", "pinavoid/python", "pinavoid/default"} <= set(rows)
     ours = rows["pinavoid"]["min_distance_m"]
     assert ours == pytest.approx(0.02, abs=1e-4)
+    base, base_d = rows["pinavoid"]["median_us"], rows["pinavoid/default"]["median_us"]
     for name, x in rows.items():
         assert x["dq_finite"], name
         if "min_distance_m" in x:
             assert x["min_distance_m"] == pytest.approx(ours, abs=1e-6), name
+        assert x["ratio_to_pinavoid"] == pytest.approx(x["median_us"] / base)
+        assert x["ratio_to_pinavoid_default"] == pytest.approx(x["median_us"] / base_d)
 
 
-def test_panda_scene_is_collision_free_and_deterministic(panda):
+def test_targets_are_the_measured_ratios(quick):
+    """Each target's value recomputed from the rows it comes from; met follows the limit."""
+    r, _ = quick
+    t = {x["target"]: x for x in r["targets"]}
+    by = {s["case"]: s for s in r["step"]}
+    v = t["3R: x the Python backend (core law)"]["value"]
+    assert v == pytest.approx(
+        by["3r_paper_obstacle/python"]["median_us"] / by["3r_paper_obstacle/core"]["median_us"]
+    )
+    v = t["1000 spheres: core step / Python step (core law)"]["value"]
+    assert by["panda_pose_1000_spheres/core"]["context"] == "heavy"
+    assert by["panda_pose_1000_spheres/python"]["context"] == "heavy"
+    assert v == pytest.approx(
+        by["panda_pose_1000_spheres/core"]["median_us"]
+        / by["panda_pose_1000_spheres/python"]["median_us"]
+    )
+    if r["peers"] is not None:
+        rows = {x["method"]: x for x in r["peers"]["rows"]}
+        v = t["panda 1 sphere: x mink+collision (core law)"]["value"]
+        assert v == pytest.approx(
+            rows["mink+collision"]["median_us"] / rows["pinavoid"]["median_us"]
+        )
+        if "placo" in rows:  # PlaCo measured in its worker (PINAVOID_PLACO_PYTHON set)
+            v = t["panda 1 sphere: x PlaCo (core law)"]["value"]
+            assert v == pytest.approx(rows["placo"]["median_us"] / rows["pinavoid"]["median_us"])
+        else:
+            assert t["panda 1 sphere: x PlaCo"]["value"] is None
+            assert not t["panda 1 sphere: x PlaCo"]["met"]
+    for x in r["targets"]:
+        if x["value"] is not None:
+            assert x["met"] == (
+                x["value"] >= x["limit"] if x["at_least"] else x["value"] <= x["limit"]
+            )
+
+
+def test_panda_scene_is_collision_free_along_the_trajectory_and_deterministic(panda):
     a = bench.panda_scene(panda, 50)
     b = bench.panda_scene(panda, 50, 0)
-    assert np.array_equal(a.positions(0.0), b.positions(0.0))
-    d = brute_force_distances(panda, panda.q0, a)
-    assert d.min() > 0.0
-    assert d[:, 0].min() == pytest.approx(0.02, abs=1e-4)
+    traj = bench.arm_trajectory(panda)
+    assert np.array_equal(a.positions(0.3), b.positions(0.3))
+    for k in range(0, len(traj.q), 25):
+        d = brute_force_distances(panda, traj.q[k], a, traj.t[k])
+        assert d.min() > 0.0
+        np.testing.assert_allclose(a.positions(traj.t[k])[0], traj.sphere[k])
+    sensed = traj.sensed_sets(a)  # what every timed call gets: the scene as sensed at t
+    for k in (0, 1, 99, 199):
+        assert sensed[k].obstacles is a.obstacles  # shapes shared: the core keeps its Coal objects
+        np.testing.assert_allclose(sensed[k].positions(traj.t[k]), a.positions(traj.t[k]))
+        np.testing.assert_allclose(sensed[k].velocities(traj.t[k]), a.velocities(traj.t[k]))
 
 
 def test_generated_mjcf_matches_pinocchio_kinematics(panda):
     mujoco = pytest.importorskip("mujoco")
-    import pinocchio as pin
 
     sphere = bench.panda_scene(panda, 1)[0]
     m = mujoco.MjModel.from_xml_string(bench.panda_mjcf(panda, sphere))
@@ -100,22 +204,92 @@ def test_generated_mjcf_matches_pinocchio_kinematics(panda):
         sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
         np.testing.assert_allclose(d.site_xpos[sid], M.translation, atol=1e-9)
         np.testing.assert_allclose(d.site_xmat[sid].reshape(3, 3), M.rotation, atol=1e-9)
-    assert isinstance(pin.SE3.Identity(), pin.SE3)
 
 
-def test_stats_and_interleaving():
+def test_placo_urdf_matches_pinocchio_kinematics(panda):
+    """The URDF handed to PlaCo has our kinematics and capsule placements (checked with pin)."""
+    from pinavoid.bench.peer_placo import placo_urdf
+
+    m = pin.buildModelFromXML(placo_urdf(panda, 0.05))
+    gm = pin.buildGeomFromUrdfString(m, placo_urdf(panda, 0.05), pin.COLLISION)
+    d = m.createData()
+    rng = np.random.default_rng(5)
+    lo, hi = panda.position_limits
+    for _ in range(5):
+        q = rng.uniform(lo, hi)
+        qx = np.zeros(m.nq)  # the arm's joints and the sphere's x/y/z slides, by name
+        for j in range(1, panda.model.njoints):
+            qx[m.idx_qs[m.getJointId(panda.model.names[j])]] = q[panda.model.idx_qs[j]]
+        for a, v in zip("xyz", (0.3, -0.2, 0.5), strict=True):
+            qx[m.idx_qs[m.getJointId(f"obst_{a}")]] = v
+        pin.framesForwardKinematics(m, d, qx)
+        M = panda.frame_placement(q)
+        np.testing.assert_allclose(d.oMf[m.getFrameId("ee")].homogeneous, M.homogeneous, atol=1e-9)
+        gd = pin.GeometryData(gm)
+        pin.updateGeometryPlacements(m, d, gm, gd)
+        ref = panda.model.createData()
+        pin.forwardKinematics(panda.model, ref, q)
+        seen: dict[int, int] = {}
+        for cap in panda.capsules:  # pin names the collisions of a link <link>_<index>
+            idx = seen[cap.joint_id] = seen.get(cap.joint_id, -1) + 1
+            name = f"L_{panda.model.names[cap.joint_id]}_{idx}"
+            want = ref.oMi[cap.joint_id] * pin.SE3(cap.rotation_in_joint, cap.center_in_joint)
+            got = gd.oMg[gm.getGeometryId(name)]
+            np.testing.assert_allclose(got.homogeneous, want.homogeneous, atol=1e-9)
+        sphere = next(g for g in gm.geometryObjects if g.name.startswith("oz"))
+        np.testing.assert_allclose(
+            gd.oMg[gm.getGeometryId(sphere.name)].translation, [0.3, -0.2, 0.5]
+        )
+
+
+@pytest.mark.skipif(
+    not os.environ.get("PINAVOID_PLACO_PYTHON"), reason="PINAVOID_PLACO_PYTHON not set"
+)
+def test_placo_worker_sees_the_moving_sphere(panda):
+    from pinavoid.bench.peer_placo import PlacoPeer
+
+    traj = bench.arm_trajectory(panda)
+    peer = PlacoPeer(panda, traj, os.environ["PINAVOID_PLACO_PYTHON"])
+    try:
+        sphere = ObstacleSet([traj.moving_sphere()])
+        for k in (0, 57, 123):
+            ref = brute_force_distances(panda, traj.q[k], sphere, traj.t[k]).min()
+            assert peer.min_distance(k) == pytest.approx(ref, abs=1e-9)
+            assert math.isfinite(peer(k)) and peer(k) > 0
+    finally:
+        peer.close()
+
+
+def test_interleaving_records_a_self_timed_method_s_own_time():
+    class Remote:
+        self_timed = True
+
+        def __call__(self, k):
+            return 1000.0 + k
+
+    st = bench.interleaved({"remote": Remote(), "local": lambda k: None}, 5, warmup=0)
+    assert st["remote"]["median_us"] == 1002.0  # its own times 1000..1004, not the wall time
+
+
+def test_interleaving_random_order_same_input_per_round():
     calls = []
-    st = bench.interleaved({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, 10, 0)
-    assert st["a"]["reps"] == st["b"]["reps"] == 10
-    assert calls[:4] == ["a", "b", "b", "a"]  # order rotates every round
+    methods = {n: (lambda k, n=n: calls.append((n, k))) for n in "abc"}
+    st = bench.interleaved(methods, 60, warmup=2)
+    assert all(s["reps"] == 60 for s in st.values())
+    timed = calls[2 * 3 :]
+    rounds = [timed[i : i + 3] for i in range(0, len(timed), 3)]
+    orders = set()
+    for j, rnd in enumerate(rounds):
+        assert {k for _, k in rnd} == {2 + j}  # every method gets the round's input index
+        assert sorted(n for n, _ in rnd) == ["a", "b", "c"]
+        orders.add(tuple(n for n, _ in rnd))
+    assert len(orders) == 6  # all orders of three methods occur in 60 random rounds
     s = bench.stats([1.0, 2.0, 3.0])
     assert s["median_us"] == 2.0 and s["reps"] == 3 and math.isfinite(s["p99_us"])
 
 
 def test_screen_closest_matches_compute_closest(panda):
     """closest_within (used by the solver) is compute(...).closest."""
-    import pinocchio as pin
-
     screen = DistanceScreen(panda)
     data = panda.model.createData()
     rng = np.random.default_rng(7)
@@ -139,10 +313,11 @@ def test_screen_closest_matches_compute_closest(panda):
 def test_self_collision_cost_is_measured_on_and_off(quick):
     r, _ = quick
     by_case = {s["case"]: s for s in r["step"]}
-    assert by_case["panda_pose_1_spheres"]["self_collision"] is True
-    assert by_case["panda_pose_1_spheres_noself"]["self_collision"] is False
-    ratio = r["self_collision_ratio"]
-    assert ratio == pytest.approx(
-        by_case["panda_pose_1_spheres"]["median_us"]
-        / by_case["panda_pose_1_spheres_noself"]["median_us"]
+    assert by_case["panda_pose_1_spheres/default"]["self_collision"] is True
+    assert by_case["panda_pose_1_spheres/default_noself"]["self_collision"] is False
+    assert by_case["panda_pose_1_spheres/default"]["context"] == "light"
+    assert by_case["panda_pose_1_spheres/default_noself"]["context"] == "light"
+    assert r["self_collision_ratio"] == pytest.approx(
+        by_case["panda_pose_1_spheres/default"]["median_us"]
+        / by_case["panda_pose_1_spheres/default_noself"]["median_us"]
     )

@@ -202,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--plot", default=None, metavar="PNG", help="plot cost against number of obstacles"
     )
-    s.add_argument("--no-peers", action="store_true", help="skip pink and mink")
+    s.add_argument("--no-peers", action="store_true", help="skip the peers (pink, mink, PlaCo)")
     s.set_defaults(func=_cmd_bench)
     return p
 

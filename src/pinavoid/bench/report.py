@@ -1,0 +1,193 @@
+"""The targets of issue 14 against the measured figures, the printed table and the plot."""
+
+from __future__ import annotations
+
+from .baselines import WITHIN
+from .steps import ratio
+
+
+def targets(r: dict) -> list[dict]:
+    """``[{target, value, limit, met, unit}]``; every ratio is read from one timing context."""
+    t: list[dict] = []
+
+    def add(name, value, limit, at_least: bool, unit="x", note=""):
+        met = value is not None and (value >= limit if at_least else value <= limit)
+        t.append(
+            {"target": name, "value": value, "limit": limit, "met": bool(met), "unit": unit,
+             "at_least": at_least, **({"note": note} if note else {})}
+        )  # fmt: skip
+
+    step = r["step"]
+    by = {s["case"]: s for s in step}
+    peers = r.get("peers")
+    if peers:
+        rows = {x["method"]: x for x in peers["rows"]}
+        for peer, limit in (("mink+collision", 5.0), ("pink+barrier", 10.0)):
+            if peer in rows:
+                add(f"panda 1 sphere: x {peer} (core law)", rows[peer]["ratio_to_pinavoid"],
+                    limit, True)  # fmt: skip
+                add(f"panda 1 sphere: x {peer} (default options, Python step)",
+                    rows[peer]["ratio_to_pinavoid_default"], limit, True)  # fmt: skip
+        if "placo" in rows:
+            add("panda 1 sphere: x PlaCo (core law)", rows["placo"]["ratio_to_pinavoid"], 1.5,
+                True, note="PlaCo in its own process (pin 3.8), lockstep")  # fmt: skip
+            add("panda 1 sphere: x PlaCo (default options, Python step)",
+                rows["placo"]["ratio_to_pinavoid_default"], 1.5, True)  # fmt: skip
+        else:
+            add("panda 1 sphere: x PlaCo", None, 1.5, True, note=peers["skipped"].get("placo", ""))
+        p = rows["pinavoid"]
+        add("panda 1 sphere p99 / median (core law, peers context)",
+            p["p99_us"] / p["median_us"], 3.0, False)  # fmt: skip
+    add("3R: x the Python backend (core law)",
+        ratio(step, "3r_paper_obstacle/python", "3r_paper_obstacle/core"), 10.0, True)  # fmt: skip
+    for case in ("3r_paper_obstacle/core", "panda_pose_1_spheres/core"):
+        add(f"{case} p99 / median", by[case]["p99_us"] / by[case]["median_us"], 3.0, False)
+    if "panda_pose_1000_spheres/core" in by:
+        add("1000 spheres: core step / Python step (core law)",
+            ratio(step, "panda_pose_1000_spheres/core", "panda_pose_1000_spheres/python"),
+            0.3, False)  # fmt: skip
+    for row in r["screen"]:
+        n = row["n_obstacles"]
+        add(f"screen faster than C++ brute force, {n} obstacles",
+            row["speedup"]["screen_vs_brute_cpp_min"], 1.0, True)  # fmt: skip
+    return t
+
+
+def format_report(r: dict) -> str:
+    """The printed table."""
+    L = []
+    m = r["machine"]
+    L.append(
+        f"machine: {m['platform']}, {m['cpu_count']} cores, Python {m['python']}, "
+        f"pinocchio {m['pinocchio']}, coal {m['coal']}, numpy {m['numpy']}"
+    )
+    L.append("")
+    L.append("1. step: AvoidanceSolver.step per call (cases interleaved in random order, the")
+    L.append("   next recorded state on every call; 'context' = the cases timed together)")
+    L.append(
+        f"{'case':<38s} {'runs':<7s} {'ctx':<6s} {'avoid':>5s} {'median':>8s} {'p95':>8s} "
+        f"{'p99':>8s} {'reps':>6s}   [µs]"
+    )
+    for s in r["step"]:
+        L.append(
+            f"{s['case']:<38s} {s['backend']:<7s} {s['context']:<6s} "
+            f"{s['avoiding_fraction']:5.2f} {s['median_us']:8.1f} {s['p95_us']:8.1f} "
+            f"{s['p99_us']:8.1f} {s['reps']:6d}"
+        )
+    sc = r.get("self_collision_ratio")
+    if sc is not None:
+        L.append(
+            f"self-collision cost: panda 1 sphere, default options, with / without self rows "
+            f"= {sc:.2f}x (same context)"
+        )
+    fallbacks = {s["fallback_reason"] for s in r["step"] if s["fallback_reason"]}
+    for why in sorted(fallbacks):
+        L.append(f"  'python' rows asked for the core run the Python step: {why}")
+    if r.get("peers"):
+        L.append("")
+        L.append("2. peers: panda, 6-D task, one sphere 15-25 mm from link 4, the next recorded")
+        L.append("   state on every call (one context, random order)")
+        L.append(
+            f"{'method':<18s} {'runs':<9s} {'median':>8s} {'p95':>8s} {'p99':>8s} {'reps':>6s} "
+            f"{'/core':>6s} {'/deflt':>6s} {'min dist':>9s}"
+        )
+        for x in r["peers"]["rows"]:
+            md = x.get("min_distance_m")
+            L.append(
+                f"{x['method']:<18s} {x.get('solver', x.get('backend', '-')):<9s} "
+                f"{x['median_us']:8.1f} {x['p95_us']:8.1f} {x['p99_us']:8.1f} {x['reps']:6d} "
+                f"{x['ratio_to_pinavoid']:6.2f} {x['ratio_to_pinavoid_default']:6.2f} "
+                f"{('-' if md is None else f'{md * 1e3:7.3f}mm'):>9s}"
+            )
+        for name, why in r["peers"]["skipped"].items():
+            L.append(f"  {name}: skipped ({why})")
+    L.append("")
+    L.append("3. exact min distance, panda, N spheres, a recorded state per call (medians [µs])")
+    L.append(
+        f"{'N':>5s} {'screen':>8s} {'C++ brute':>9s} {'broadph':>8s} {'calls s/b':>11s} "
+        f"{'x brute':>8s} {'x broad':>8s} | within {WITHIN * 1e3:.0f} mm: {'screen':>7s} "
+        f"{'x brute':>8s}"
+    )
+    for row in r["screen"]:
+        st = row["timing"]
+        nc = row["narrow_calls"]
+        ok = row["max_abs_error_screen_vs_brute_m"] < 1e-9
+        bp_note = "" if row["broadphase_correct"] else "  broad phase WRONG (Coal bug)"
+        L.append(
+            f"{row['n_obstacles']:5d} {st['screen_min']['median_us']:8.1f} "
+            f"{st['brute_cpp_min']['median_us']:9.1f} {st['broadphase_min']['median_us']:8.1f} "
+            f"{nc['screen_min']:>4d}/{nc['brute']:<6d} "
+            f"{row['speedup']['screen_vs_brute_cpp_min']:8.2f} "
+            f"{row['speedup']['screen_vs_broadphase_min']:8.2f} |        "
+            f"{st['screen_within']['median_us']:7.1f} "
+            f"{row['speedup']['screen_within_vs_brute_cpp']:8.2f}"
+            f"{'' if ok else '  MIN DISTANCE MISMATCH'}{bp_note}"
+        )
+    tp = r["throughput"]
+    L.append("")
+    L.append(
+        f"4. reproduction: {tp['runs']} runs, {tp['steps']} steps, no figures: "
+        f"{tp['wall_s_median']:.2f} s wall (median of {tp['reps']}), {tp['us_per_step']:.1f} µs/step"
+    )
+    L.append("")
+    L.append("targets")
+    for t in r["targets"]:
+        op = ">=" if t["at_least"] else "<="
+        v = "not measured" if t["value"] is None else f"{t['value']:.2f}{t['unit']}"
+        note = f" ({t['note']})" if t.get("note") else ""
+        L.append(
+            f"  [{'met' if t['met'] else 'MISSED'}] {t['target']}: {v} "
+            f"(target {op} {t['limit']}){note}"
+        )
+    return "\n".join(L)
+
+
+def plot(r: dict, path: str) -> None:
+    """Cost against the number of obstacles (log-log)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .._io import write_bytes
+
+    rows = r["screen"]
+    n = [row["n_obstacles"] for row in rows]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for key, label in (
+        ("screen_min", "link-frame screen, numpy (min distance)"),
+        ("brute_cpp_min", "pin.computeDistances, all pairs, C++ (min distance)"),
+        ("broadphase_min", "Coal DynamicAABBTree (min distance)"),
+        ("screen_within", f"screen, pairs within {WITHIN * 1e3:.0f} mm"),
+    ):
+        ax1.loglog(n, [row["timing"][key]["median_us"] for row in rows], "o-", label=label)
+    for backend, style in (("core", "k^--"), ("python", "kv:")):
+        steps = [
+            s for s in r["step"]
+            if s["case"].startswith("panda_pose_") and s["case"].endswith(f"spheres/{backend}")
+        ]  # fmt: skip
+        ax1.loglog(
+            [s["n_obstacles"] for s in steps], [s["median_us"] for s in steps], style,
+            label=f"whole solver step, {backend} backend (panda, 6-D)",
+        )  # fmt: skip
+    ax1.set_xlabel("number of sphere obstacles")
+    ax1.set_ylabel("median time per call [µs]")
+    ax1.grid(True, which="both", alpha=0.3)
+    ax1.legend(fontsize=7)
+    ax2.loglog(n, [row["narrow_calls"]["brute"] for row in rows], "o-", label="brute force")
+    ax2.loglog(n, [max(row["narrow_calls"]["screen_min"], 1) for row in rows], "o-",
+               label="screen (min distance)")  # fmt: skip
+    ax2.loglog(n, [max(row["narrow_calls"]["screen_within"], 1) for row in rows], "o-",
+               label=f"screen (within {WITHIN * 1e3:.0f} mm)")  # fmt: skip
+    ax2.set_xlabel("number of sphere obstacles")
+    ax2.set_ylabel("Coal narrow-phase calls (max over states)")
+    ax2.grid(True, which="both", alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.suptitle(f"pinavoid on the panda ({r['machine']['cpu_count']}-core machine)")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    write_bytes(path, buf.getvalue())  # the project's one writer (atomic, never a special file)
