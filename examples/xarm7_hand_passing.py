@@ -5,7 +5,13 @@ elbow's self-motion (one degree of redundancy). The sphere (radius 50 mm) crosse
 workspace at 200 mm/s; the plain pseudo-inverse keeps the arm still and is hit, the
 avoiding solver swings the elbow out of the way while the pose is held.
 
-Run: ``python examples/xarm7_hand_passing.py [--out DIR]``
+Another arm (``--urdf FILE [--package-dirs DIR ...] [--ee-frame NAME] [--q0 V ...]``, default
+q0 the robot's own; it needs at least 7 degrees of freedom, else a 6-D pose leaves no
+redundancy): the hand crosses at 200 mm/s, passing 20 mm inside the middle capsule at
+t = 2 s, offset from it along the direction the pose's null space moves that capsule
+(:func:`_arm.sphere_at_capsule`).
+
+Run: ``python examples/xarm7_hand_passing.py [--urdf FILE ...] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import _arm
 import numpy as np
 import pinocchio as pin
 
@@ -25,13 +32,23 @@ from pinavoid.solver import SolverOptions
 def main(argv: list[str] | None = None) -> int:
     """Run both variants, print clearance and pose error, optionally save the runs."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _arm.add_urdf_args(parser)
     parser.add_argument("--out", default=None, help="folder for the .npz runs")
     args = parser.parse_args(argv)
 
-    robot = pinavoid.load_robot("xarm7")
-    q0 = np.array([0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0])
     task = Task(kind="pose", duration=4.0, dt=0.01, feedback_gain=2.0)
-    hand = Sphere(center=[0.05, -0.4, 0.6], radius=0.05, velocity=[0.0, 0.2, 0.0], name="hand")
+    if args.urdf is None:
+        robot = pinavoid.load_robot("xarm7")
+        q0 = np.array([0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0])
+        hand = Sphere(center=[0.05, -0.4, 0.6], radius=0.05, velocity=[0.0, 0.2, 0.0], name="hand")
+    else:
+        robot, q0 = _arm.load_foreign(args)
+        if robot.nv < 7:
+            parser.error(f"a 6-D pose on {robot.nv} joints leaves no redundancy: needs >= 7")
+        start, v = _arm.sphere_at_capsule(
+            robot, q0, "pose", radius=0.05, depth=0.02, speed=0.2, t_hit=2.0, mode="cross"
+        )
+        hand = Sphere(center=start, radius=0.05, velocity=v, name="hand")
     base = SolverOptions(d1=0.08, d2=0.04, escape_speed=0.1, multi="all")
     R0 = robot.frame_placement(q0).rotation
     print(
