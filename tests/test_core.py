@@ -48,11 +48,12 @@ def _scenario_options() -> dict[str, SolverOptions]:
     return out
 
 
-#: The law the core implements: the paper's (step gains, closest pair, hard safety switch,
-#: unfiltered feed-forward), with every option of it; self-collision rows and the continuous
-#: default law (multi="blend", priority="blend", the feed-forward filter, acceleration
-#: limits) run the Python step (see ``pinavoid._core.step.unsupported``).
+#: The paper's law (step gains, closest pair, hard safety switch, unfiltered feed-forward),
+#: with every option of it; acceleration limits and self-collision rows run the Python step
+#: (see ``pinavoid._core.step.unsupported``).
 CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
+#: The continuous default law (multi="blend", priority="blend", the feed-forward filter).
+BLEND_LAW = SolverOptions(self_collision=False)
 
 
 def _core_runs(o: SolverOptions) -> bool:
@@ -80,10 +81,24 @@ VARIATIONS = {
     "speed_limit": {"max_joint_speed": 0.3, "use_velocity_limits": False},
     "joint_limits": {"joint_limit_margin": 0.4, "joint_limit_gain": 0.7, "multi": "all"},
     "safety_closest": {"safety_distance": 0.01},
+    "safety_blend_closest": {"safety_distance": 0.01, "priority": "blend", "safety_band": 0.01},
+    "safety_blend_all": {"safety_distance": 0.015, "priority": "blend", "multi": "all"},
+}
+# one change from the continuous law for each of its options
+BLEND_VARIATIONS = {
+    "blend": {},
+    "blend_step_gains": {"gain_profile": "step"},
+    "blend_gain_a": {"gain_a": 0.5, "gain_b": 2.0, "d1": 0.1, "d2": 0.05},
+    "blend_ref_pinv": {"nullspace_reference": "pinv", "method": "pinv+avoid"},
+    "blend_safety": {"safety_distance": 0.015, "safety_band": 0.01},
+    "blend_safety_switch": {"safety_distance": 0.015, "priority": "switch"},
+    "blend_no_filter": {"feedforward_time_constant": 0.0},
+    "blend_joint_limits": {"joint_limit_margin": 0.4, "safety_distance": 0.005},
 }
 ALL_OPTIONS = {
     **SCENARIO_OPTIONS,
     **{k: CORE_LAW.replace(**v) for k, v in VARIATIONS.items()},
+    **{k: BLEND_LAW.replace(**v) for k, v in BLEND_VARIATIONS.items()},
 }
 
 
@@ -125,6 +140,14 @@ def _tolerance(solver, diag, obs, t) -> float:
     return max(1e-12, 1e3 * EPS * kept[0] / kept[-1])
 
 
+def _assert_same_state(a, b):
+    """The solver states of the two backends: time, velocity and filtered obstacle velocities."""
+    assert a.t == b.t
+    np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=1e-9 * max(1.0, np.abs(a.dq).max()))
+    assert np.shape(a.obstacle_velocity) == np.shape(b.obstacle_velocity)
+    np.testing.assert_allclose(b.obstacle_velocity, a.obstacle_velocity, rtol=0, atol=1e-15)
+
+
 def _assert_same(robot, task, options, rng, n_states=25):
     py = AvoidanceSolver(robot, task, options, backend="python")
     co = AvoidanceSolver(robot, task, options)
@@ -139,13 +162,33 @@ def _assert_same(robot, task, options, rng, n_states=25):
         obs = _random_obstacles(robot, data, rng)
         xdot = rng.normal(size=co.task_dim) * 0.1
         t = float(rng.uniform(0.0, 2.0))
-        a, b = py.step(q, xdot, obs, t), co.step(q, xdot, obs, t)
+        state = None
+        if rng.random() < 0.7:  # a previous step (its own state) 1-50 ms earlier
+            t0 = t - float(rng.uniform(-0.01, 0.05))  # dt <= 0 too: the filter holds
+            q0 = q + rng.normal(size=q.size) * 0.01
+            p0 = py.step(q0, xdot, obs, t0).diagnostics.state
+            c0 = co.step(q0, xdot, obs, t0).diagnostics.state
+            _assert_same_state(p0, c0)
+            # the executed velocity may differ from the step's (clamping)
+            state = p0._replace(dq=p0.dq * 0.5)
+            if len(obs) and rng.random() < 0.3:  # a state from another obstacle list
+                state = state._replace(obstacle_velocity=np.zeros((0, 3)))
+        a, b = py.step(q, xdot, obs, t, state), co.step(q, xdot, obs, t, state)
         da, db = a.diagnostics, b.diagnostics
+        _assert_same_state(da.state, db.state)
         modes.add(da.mode)
         assert (da.mode, da.n_active) == (db.mode, db.n_active)
         rel = _tolerance(py, da, obs, t)
         np.testing.assert_allclose(b.dq, a.dq, rtol=0, atol=rel * max(1.0, np.abs(a.dq).max()))
-        for name in ("sigma_min", "damping", "gain_a", "gain_b", "clearance", "scale"):
+        for name in (
+            "sigma_min",
+            "damping",
+            "gain_a",
+            "gain_b",
+            "clearance",
+            "scale",
+            "safety_weight",
+        ):
             x, y = getattr(da, name), getattr(db, name)
             tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
             assert x == y or abs(x - y) <= tol, (name, x, y)
@@ -250,24 +293,21 @@ def test_whole_runs_agree(path, variant):
 
 
 # ---------------------------------------------------------------- selection and errors
-def test_the_continuous_law_falls_back_to_the_python_step_and_says_why(panda, r3):
-    """Today's defaults are not in the core yet: they must run the Python step, not a wrong one."""
-    assert PYTHON_ONLY_OPTIONS  # the shipped files use the continuous law
+def test_what_the_core_does_not_run_falls_back_to_the_python_step_and_says_why(panda, r3):
+    """Acceleration limits and self-collision rows are not in the core: the Python step runs them."""
     from pinavoid._core.step import unsupported
 
     for name, o in PYTHON_ONLY_OPTIONS.items():
         assert unsupported(o, None), name
-    assert "not implemented in the core" in AvoidanceSolver(r3, "planar").fallback_reason
+    # the continuous default law runs in the core
+    assert AvoidanceSolver(r3, "planar").backend == "core"
+    assert AvoidanceSolver(panda, "position", BLEND_LAW).backend == "core"
     # the panda (an SRDF, 8 capsules) gets self-collision rows by default
     s = AvoidanceSolver(panda, "position", CORE_LAW.replace(self_collision=None))
     assert s.backend == "python" and "self-collision" in s.fallback_reason
-    for changes in (
-        {"priority": "blend", "safety_distance": 0.01},
-        {"feedforward_time_constant": 0.05},
-        {"max_joint_acceleration": 10.0},
-    ):
-        s = AvoidanceSolver(panda, "position", CORE_LAW.replace(**changes))
-        assert s.backend == "python" and next(iter(changes)) in s.fallback_reason, changes
+    for base in (CORE_LAW, BLEND_LAW):
+        s = AvoidanceSolver(panda, "position", base.replace(max_joint_acceleration=10.0))
+        assert s.backend == "python" and "max_joint_acceleration" in s.fallback_reason
     assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
 
 

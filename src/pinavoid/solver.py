@@ -811,7 +811,7 @@ class AvoidanceSolver:
             A :class:`StepResult`; ``dq`` is always finite.
         """
         if self._core is not None:  # float64 vectors and an ObstacleSet: checked in C++
-            res = self._core.try_step(q, xdot, obstacles, t)
+            res = self._core.try_step(q, xdot, obstacles, t, state)
             if res is not None:
                 return res
         q = self.robot.check_q(q)
@@ -922,7 +922,7 @@ class AvoidanceSolver:
     ) -> StepResult:
         """The step on validated inputs, by the backend in use."""
         if self._core is not None:
-            return self._core.step(q, xdot, obs, t)
+            return self._core.step(q, xdot, obs, t, state)
         return self._step_python(q, xdot, obs, t, state)
 
     def _step_python(

@@ -40,7 +40,8 @@ enum class Method { DlsAvoid = 0, PinvAvoid = 1, Dls = 2, Pinv = 3 };
 enum class GainMapping { Text = 0, Printed = 1 };
 enum class GainProfile { Step = 0, Smooth = 1 };
 enum class NullspaceReference { J1 = 0, Pinv = 1 };
-enum class Multi { Closest = 0, All = 1 };
+enum class Multi { Closest = 0, All = 1, Blend = 2 };
+enum class Priority { Switch = 0, Blend = 1 };
 enum class DampingLaw { Linear = 0, Quadratic = 1 };
 
 struct Options {
@@ -50,8 +51,11 @@ struct Options {
   GainProfile gain_profile = GainProfile::Step;
   double escape_speed = 0.05;
   bool obstacle_feedforward = true;
+  double feedforward_time_constant = 0.0;  // tau of the obstacle-velocity filter [s]
   NullspaceReference nullspace_reference = NullspaceReference::J1;
   Multi multi = Multi::Closest;
+  Priority priority = Priority::Switch;
+  double safety_band = 0.005;
   double sigma0 = 0.04, c0 = 0.04;
   DampingLaw damping_law = DampingLaw::Linear;
   double ns_sigma0 = 0.02, ns_c0 = 0.02;
@@ -110,7 +114,8 @@ enum Diag : int {
   kSigmaMin = 0, kDamping, kGainA, kGainB, kMode, kClearance, kNActive, kScale, kNsSigmaMin,
   kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
   kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
-  kObstacleVelocity = 26, kNarrowPhase = 29, kDiagSize = 30
+  kObstacleVelocity = 26, kNarrowPhase = 29, kSafetyWeight = 30, kSelfClearance = 31,
+  kDiagSize = 32
 };
 enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
 
@@ -142,6 +147,11 @@ inline void gains(double d, const Options& o, double& a, double& b) {
   a = d_a > inner ? o.gain_a * smoothstep((d_a - d) / std::max(d_a - inner, 1e-12))
                   : o.gain_a * smoothstep((d_a - d) / d_a);
   b = o.gain_b * smoothstep((d_b - d) / d_b);
+}
+
+/// Weight of the safety-first velocity (solver.priority_weight).
+inline double priority_weight(double clearance, double safety_distance, double band) {
+  return smoothstep((safety_distance + band - clearance) / band);
 }
 
 /// Joint-limit push (limits.joint_limit_velocity), written into v; true if any entry != 0.
@@ -199,7 +209,7 @@ struct AvoidanceData {
         svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
         svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
         dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
-        dq_t(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
+        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
     const Index k = std::min<Index>(am.task_dim, am.nv);
     S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
     centers.resize(am.capsules.size());
@@ -210,9 +220,12 @@ struct AvoidanceData {
   void reserve(const AvoidanceModel& am, Index n_obstacles) {
     const Index n_pairs = std::max<Index>(1, static_cast<Index>(am.capsules.size()) * n_obstacles);
     pairs.reserve(n_pairs); cand_link.reserve(n_pairs); cand_obs.reserve(n_pairs);
-    N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv);
+    N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv); Nw.resize(n_pairs, am.nv);
+    demand.resize(n_pairs);
     target.resize(n_pairs); weight.resize(n_pairs); e.resize(n_pairs); ref.resize(n_pairs);
     order.reserve(n_pairs);
+    vel_ff.resize(n_obstacles, 3);
+    vel_prev.resize(n_obstacles, 3);
   }
 
   Mat J6, Jj, J, JP;
@@ -220,14 +233,18 @@ struct AvoidanceData {
   SvdPool svd_pool;
   Vec S, f, finv, utx;
   Mat eye, P, PN;
-  Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, coef, qbuf, e_task;
+  Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, dq_safe, coef, qbuf, e_task;
+  // filtered obstacle velocities of the step (SolverState.obstacle_velocity) and the
+  // previous step's (the run loop's state); has_vel_ff: the state carries them
+  Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> vel_ff, vel_prev;
+  bool has_vel_ff = false;
   std::vector<Vec3> centers;
   std::vector<Mat3> rotations;
   std::vector<int> cand_link, cand_obs;
   std::vector<Pair> pairs;
   std::vector<int> order;
-  Mat N, M;
-  Vec target, weight, e, ref;
+  Mat N, M, Nw;
+  Vec target, weight, e, ref, demand;
   coal::DistanceRequest request;
   // coal::distance's own solver, made once (the free function builds one per call, which
   // allocates GJK/EPA storage); same shape-shape functions, same results
@@ -269,6 +286,53 @@ double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::Matri
   }
   x.noalias() = svd.matrixV() * c;
   return r ? S[r - 1] : 0.0;
+}
+
+/// The damped projector onto the row space of M (solver.damped_row_projector) into out.
+template <typename MatM>
+void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, double c0,
+                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out) {
+  const auto& svd = pool.compute(M);
+  const auto& S = svd.singularValues();
+  const Index r = S.size();
+  auto f = coef.head(r);
+  for (Index i = 0; i < r; ++i) {
+    const double s = S[i];
+    f[i] = s > 0.0 ? s * s / (s * s + damping(s, sigma0, c0, law)) : 0.0;
+  }
+  const auto Vr = svd.matrixV().leftCols(r);
+  out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+}
+
+/// The task in P_N (ad.PN) after the avoidance velocity ad.dq_avoid, into ad.dq_safe:
+/// dq_avoid + P_N [J P_N]^+_C (xdot - J dq_avoid).
+template <typename VecX>
+void safety_task(AvoidanceData& ad, const Eigen::MatrixBase<VecX>& xdot, const Options& o) {
+  ad.JP.noalias() = ad.J * ad.PN;
+  ad.e_task = xdot;
+  ad.e_task.noalias() -= ad.J * ad.dq_avoid;
+  damped_inverse_apply(ad.JP, ad.e_task, o.sigma0, o.c0, o.damping_law, ad.svd_pool, ad.coef,
+                       ad.dq_t);
+  ad.dq_safe = ad.dq_avoid;
+  ad.dq_safe.noalias() += ad.PN * ad.dq_t;
+}
+
+/// Avoidance first, the task in the hard null space of the rows (solver._safety_step),
+/// into ad.dq_safe.
+template <typename MatN, typename VecT, typename VecX>
+void safety_step(AvoidanceData& ad, const Eigen::MatrixBase<MatN>& N,
+                 const Eigen::MatrixBase<VecT>& target, const Eigen::MatrixBase<VecX>& xdot,
+                 const Options& o) {
+  damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law, ad.svd_pool, ad.coef,
+                       ad.dq_avoid);
+  const auto& svdN = ad.svd_pool.compute(N);
+  const auto& SN = svdN.singularValues();
+  const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
+  Index rN = 0;
+  for (Index i = 0; i < SN.size(); ++i) rN += SN[i] > tolN;
+  ad.PN = ad.eye;
+  ad.PN.noalias() -= svdN.matrixV().leftCols(rN) * svdN.matrixV().leftCols(rN).transpose();
+  safety_task(ad, xdot, o);
 }
 
 inline Vec3 fallback_normal(const Vec3& axis) {
@@ -318,6 +382,10 @@ using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::
 
 /// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
 ///
+/// The state: `prev_vel` (the previous step's filtered obstacle velocities, or 0 rows),
+/// `has_state` (a previous step exists) and `dt` (time since it); the step's filtered
+/// velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
+///
 /// Computes the joint Jacobians and frame placements of q into `data`, the task Jacobian of
 /// the end-effector frame, its SVD and adaptive DLS (eq. 17), the link-frame screen and Coal's
 /// narrow phase against `obs` placed at `pos` (velocities `vel`), the null-space avoidance
@@ -328,7 +396,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           pinocchio::DataTpl<Scalar, Opt, JointCollectionTpl>& data, const AvoidanceModel& am,
           AvoidanceData& ad, const Eigen::MatrixBase<ConfigVectorType>& q,
           const Eigen::MatrixBase<TaskVectorType>& xdot, const Obstacles& obs, const PosRef& pos,
-          const PosRef& vel, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+          const PosRef& vel, const PosRef& prev_vel, bool has_state, double dt,
+          Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
   const Options& o = am.options;
   const Index m = am.task_dim, n = am.nv;
   ad.n_narrow = 0;
@@ -373,9 +442,22 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   double ns_sigma = std::numeric_limits<double>::quiet_NaN();
   int mode = o.method == Method::Pinv ? kPlain : kTracking;
   int n_active = 0;
+  double w_safe = 0.0;
   const Pair* closest = nullptr;
   ad.dq = ad.dq_task;
   ad.pairs.clear();
+  // ---- the obstacle velocities fed forward (solver._obstacle_velocities, filter_velocity)
+  const Index K_obs = obs.size();
+  const double tau = o.feedforward_time_constant;
+  ad.has_vel_ff = o.avoids() && tau > 0.0 && K_obs > 0;
+  if (ad.has_vel_ff) {
+    if (!has_state || prev_vel.rows() != K_obs)
+      ad.vel_ff = vel;
+    else if (dt <= 0.0)
+      ad.vel_ff = prev_vel;
+    else
+      ad.vel_ff = prev_vel + (dt / (tau + dt)) * (vel - prev_vel);
+  }
 
   if (o.avoids() && !am.capsules.empty() && obs.size() > 0) {
     // ---- the link-frame screen (paper eqs. 1-3) and Coal's narrow phase
@@ -443,7 +525,9 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
         if (a <= 0.0) continue;
         double speed = b * o.escape_speed;
         if (o.obstacle_feedforward)
-          speed += std::max(vel.row(p.obstacle_index).dot(p.normal.transpose()), 0.0);
+          speed += std::max(ad.has_vel_ff ? ad.vel_ff.row(p.obstacle_index).dot(p.normal.transpose())
+                                          : vel.row(p.obstacle_index).dot(p.normal.transpose()),
+                            0.0);
         const int jid = am.capsules[p.link_index].joint_id;
         ad.Jj.setZero();
         pinocchio::getJointJacobian(model, data, jid, pinocchio::LOCAL_WORLD_ALIGNED, ad.Jj);
@@ -461,40 +545,61 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
       if (rows > 0) {
         const auto N = ad.N.topRows(rows);
         const auto target = ad.target.head(rows);
-        if (o.safety && clearance < o.safety_distance) {
-          // ---- safety priority: avoidance first, the task in the null space of the rows
-          internal::damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
-                                         ad.svd_pool, ad.coef, ad.dq_avoid);
-          const auto& svdN = ad.svd_pool.compute(N);
-          const auto& SN = svdN.singularValues();
-          const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
-          Index rN = 0;
-          for (Index i = 0; i < SN.size(); ++i) rN += SN[i] > tolN;
-          ad.PN = ad.eye;
-          ad.PN.noalias() -= svdN.matrixV().leftCols(rN) * svdN.matrixV().leftCols(rN).transpose();
-          ad.JP.noalias() = ad.J * ad.PN;
-          ad.e_task = xdot;
-          ad.e_task.noalias() -= ad.J * ad.dq_avoid;
-          internal::damped_inverse_apply(ad.JP, ad.e_task, o.sigma0, o.c0, o.damping_law,
-                                         ad.svd_pool, ad.coef, ad.dq_t);
-          ad.dq = ad.dq_avoid;
-          ad.dq.noalias() += ad.PN * ad.dq_t;
+        // ---- the weight of the safety-first velocity (priority "switch" or "blend")
+        const double d_min = clearance;
+        if (o.safety) {
+          const double band = std::min(o.safety_band, o.d1 - o.safety_distance);
+          w_safe = o.priority == Priority::Blend
+                       ? priority_weight(d_min, o.safety_distance, band)
+                       : (d_min < o.safety_distance ? 1.0 : 0.0);
+        }
+        ad.P = ad.eye;
+        ad.P.noalias() -= Vr * Vr.transpose();
+        auto ref = ad.ref.head(rows);
+        if (o.nullspace_reference == NullspaceReference::J1) {
+          ref.noalias() = N * ad.dq_task;
+        } else {
+          ad.tmp.head(k) = ad.finv.cwiseProduct(ad.utx);
+          ad.h.noalias() = V * ad.tmp.head(k);
+          ref.noalias() = N * ad.h;
+        }
+        auto M = ad.M.topRows(rows);
+        auto e = ad.e.head(rows);
+        if (o.multi == Multi::Blend) {
+          // ---- the continuous law: rows weighted by sqrt(a_i / A), demand a_i e_i
+          const double A = o.gain_a > 0.0 ? o.gain_a : 1.0;
+          auto Nw = ad.Nw.topRows(rows);
+          auto demand = ad.demand.head(rows);
+          for (Index i = 0; i < rows; ++i) {
+            const double sw = std::sqrt(ad.weight[i] / A);
+            demand[i] = ad.weight[i] * (target[i] - ref[i]);
+            Nw.row(i) = N.row(i) * sw;
+            e[i] = sw * demand[i];
+          }
+          M.noalias() = Nw * ad.P;
+          ns_sigma = internal::damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                                    ad.svd_pool, ad.coef, ad.h);
+          ad.dq.noalias() += ad.P * ad.h;
+          if (w_safe > 0.0) {
+            // _safety_blend_step: rows and demand sw * (ref + demand), damped projector
+            for (Index i = 0; i < rows; ++i)
+              e[i] = std::sqrt(ad.weight[i] / A) * (ref[i] + demand[i]);
+            internal::damped_inverse_apply(Nw, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                           ad.svd_pool, ad.coef, ad.dq_avoid);
+            internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                           ad.svd_pool, ad.coef, ad.PN);
+            ad.PN = ad.eye - ad.PN;
+            internal::safety_task(ad, xdot, o);
+            ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
+          }
+          mode = w_safe > 0.0 ? kSafety : kAvoiding;
+        } else if (w_safe >= 1.0) {
+          internal::safety_step(ad, N, target, xdot, o);
+          ad.dq = ad.dq_safe;
           mode = kSafety;
         } else {
           // ---- null-space avoidance: dq = dq_task + a [N P]^+_lambda (target - ref)
-          ad.P = ad.eye;
-          ad.P.noalias() -= Vr * Vr.transpose();
-          auto ref = ad.ref.head(rows);
-          if (o.nullspace_reference == NullspaceReference::J1) {
-            ref.noalias() = N * ad.dq_task;
-          } else {
-            ad.tmp.head(k) = ad.finv.cwiseProduct(ad.utx);
-            ad.h.noalias() = V * ad.tmp.head(k);
-            ref.noalias() = N * ad.h;
-          }
-          auto M = ad.M.topRows(rows);
           M.noalias() = N * ad.P;
-          auto e = ad.e.head(rows);
           e = target - ref;
           if (a_min < a_max) {
             for (Index i = 0; i < rows; ++i) {
@@ -507,6 +612,11 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
                                                     ad.svd_pool, ad.coef, ad.h);
           ad.dq.noalias() += a_max * (ad.P * ad.h);
           mode = kAvoiding;
+          if (w_safe > 0.0) {
+            internal::safety_step(ad, N, target, xdot, o);
+            ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
+            mode = kSafety;
+          }
         }
       }
     }
@@ -537,6 +647,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kNsSigmaMin] = ns_sigma;
   diag[kHasClosest] = closest != nullptr;
   diag[kNarrowPhase] = ad.n_narrow;
+  diag[kSafetyWeight] = w_safe;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

@@ -55,6 +55,9 @@ Options options_from_dict(const nb::dict& d) {
   flag("obstacle_feedforward", o.obstacle_feedforward);
   choice("nullspace_reference", o.nullspace_reference);
   choice("multi", o.multi);
+  choice("priority", o.priority);
+  num("safety_band", o.safety_band);
+  num("feedforward_time_constant", o.feedforward_time_constant);
   num("sigma0", o.sigma0);
   num("c0", o.c0);
   choice("damping_law", o.damping_law);
@@ -140,27 +143,36 @@ class Core {
     ad_->reserve(am_, K);
   }
 
-  void step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
+  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t) and out
+  /// (vel_out, (3K,)): returns true when the step's state carries filtered velocities.
+  bool step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
             const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+            const Eigen::Ref<const RowX3>& prev_vel, bool has_state, double dt,
+            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
+        vel_out.size() != 3 * obs_.size())
       throw nb::value_error("step: wrong array sizes");
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, prev_vel, has_state, dt,
+                   dq_out, diag);
+    return out_state(vel_out);
   }
 
   /// The step for the public API: 0 after a step, or 1 (wrong sizes), 2 (q not finite),
-  /// 3 (xdot not finite) without one, so Python raises its own validation errors.
+  /// 3 (xdot not finite) without one, so Python raises its own validation errors; 0 + 8 when
+  /// the state carries filtered velocities (in vel_out).
   int step_checked(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
                    const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
+        vel_out.size() != 3 * obs_.size())
       return 1;
     if (!q.allFinite()) return 2;
     if (!xdot.allFinite()) return 3;
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
-    return 0;
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
+                   dq_out, diag);
+    return out_state(vel_out) ? 8 : 0;
   }
 
   /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
@@ -222,6 +234,13 @@ class Core {
                   });
   }
 
+  /// The step's filtered obstacle velocities into vel_out (3K,, row by row), if any.
+  bool out_state(Eigen::Ref<Vec> vel_out) const {
+    if (ad_->has_vel_ff)
+      Eigen::Map<RowX3>(vel_out.data(), obs_.size(), 3) = ad_->vel_ff.topRows(obs_.size());
+    return ad_->has_vel_ff;
+  }
+
   int nv() const { return am_.nv; }
   Index n_obstacles() const { return obs_.size(); }
 
@@ -252,10 +271,11 @@ NB_MODULE(_ext, m) {
            "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
-      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "dq_out"_a.noconvert(),
-           "diag"_a.noconvert())
+      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
+           "dt"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(), "vel_out"_a.noconvert())
       .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
-           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert())
+           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
+           "vel_out"_a.noconvert())
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);

@@ -107,6 +107,8 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
   std::vector<double> bounds;
   std::vector<int> order;
   Pair pair;
+  bool have_prev = false;
+  double t_prev = 0.0;
   for (Index i = 0; i <= n; ++i) {
     const double t = static_cast<double>(i) * in.dt;
     const Vec3 x_ref = in.x_ref.row(i).transpose();
@@ -127,7 +129,12 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
         xdot.segment<3>(3) += in.feedback_gain * pinocchio::log3(Rerr);
       }
     }
-    step(model, data, am, ad, q, xdot, obs, pos, vel, dq, diag);
+    // the state: the previous step's time and filtered obstacle velocities
+    const PosRef prev_vel(ad.vel_prev.topRows(have_prev ? K : 0));
+    step(model, data, am, ad, q, xdot, obs, pos, vel, prev_vel, i > 0, t - t_prev, dq, diag);
+    have_prev = ad.has_vel_ff;
+    if (have_prev) ad.vel_prev = ad.vel_ff;
+    t_prev = t;
     if (in.clamp && i < n) {
       // clamp_step: the recorded dq is the one executed
       for (Index j = 0; j < am.nv; ++j) {

@@ -33,14 +33,15 @@ CORE_CHOICES = {
     "gain_profile": ("step", "smooth"),
     "formulation": ("normal",),
     "nullspace_reference": ("J1", "pinv"),
-    "multi": ("closest", "all"),
+    "multi": ("closest", "all", "blend"),
+    "priority": ("switch", "blend"),
     "damping_law": ("linear", "quadratic"),
     "ns_damping_law": ("linear", "quadratic"),
     "geometry": ("capsule",),
 }
 CORE_NUMBERS = (
     "d1", "d2", "gain_a", "gain_b", "escape_speed", "sigma0", "c0", "ns_sigma0", "ns_c0",
-    "joint_limit_gain", "rank_tol",
+    "joint_limit_gain", "rank_tol", "safety_band", "feedforward_time_constant",
 )  # fmt: skip
 CORE_OPTIONS = frozenset(
     (*CORE_CHOICES, *CORE_NUMBERS, "obstacle_feedforward", "safety_distance",
@@ -50,11 +51,6 @@ CORE_OPTIONS = frozenset(
 #: predicate) under which the Python step does exactly what the core does: the paper's law.
 #: ``self_collision`` is decided by the solver (it knows whether there are pairs).
 CORE_EQUIVALENT = {
-    "priority": lambda o: o.priority == "switch" or o.safety_distance is None,
-    "safety_band": lambda o: o.priority == "switch" or o.safety_distance is None,
-    "feedforward_time_constant": lambda o: (
-        o.feedforward_time_constant == 0.0 or not o.obstacle_feedforward
-    ),
     "max_joint_acceleration": lambda o: o.max_joint_acceleration is None,
     "self_collision": lambda o: True,
 }
@@ -181,18 +177,36 @@ class CoreStep:
             self._obstacles = obs.obstacles
         self._obs_set = obs
 
-    def step(self, q: np.ndarray, xdot: np.ndarray, obs: ObstacleSet, t: float) -> StepResult:
-        """The step on validated inputs (as ``AvoidanceSolver._step``)."""
+    def step(
+        self,
+        q: np.ndarray,
+        xdot: np.ndarray,
+        obs: ObstacleSet,
+        t: float,
+        state: SolverState | None = None,
+    ) -> StepResult:
+        """The step on validated inputs (as ``AvoidanceSolver._step``).
+
+        ``state`` (the previous step's, or ``None``) passes its time and filtered obstacle
+        velocities to the core; the step's own are returned in ``diagnostics.state``.
+        """
         self._use(obs)
         if obs.all_static:
             pos, vel = obs.center0, obs.velocity0
         else:
             pos, vel = obs.positions(t), obs.velocities(t)
         dq = np.empty(self.nv)
-        self.core.step(q, xdot, pos, vel, dq, self.diag)
-        return StepResult(dq, self.diagnostics(t, dq))
+        vel_out = np.empty((len(obs), 3))
+        flat = vel_out.reshape(-1)  # a view: the core writes (3K,)
+        if state is None:
+            prev, has_state, dt = _NO_VELOCITY, False, 0.0
+        else:
+            prev = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
+            has_state, dt = True, float(t) - float(state.t)
+        filtered = self.core.step(q, xdot, pos, vel, prev, has_state, dt, dq, self.diag, flat)
+        return StepResult(dq, self.diagnostics(t, dq, vel_out if filtered else _NO_VELOCITY))
 
-    def try_step(self, q, xdot, obstacles, t) -> StepResult | None:
+    def try_step(self, q, xdot, obstacles, t, state=None) -> StepResult | None:
         """The public step without Python-side validation, or ``None`` to take the checked path.
 
         Runs when ``q`` and ``xdot`` are contiguous float64 vectors, ``obstacles`` an
@@ -200,8 +214,8 @@ class CoreStep:
         and steps only if they hold, so invalid input reaches the Python validation (and
         its errors) unchanged.
         """
-        if type(obstacles) is not ObstacleSet or type(t) not in (float, int):
-            return None
+        if state is not None or type(obstacles) is not ObstacleSet or type(t) not in (float, int):
+            return None  # a state takes the checked path (its validation)
         if not math.isfinite(t):
             return None
         self._use(obstacles)
@@ -210,24 +224,28 @@ class CoreStep:
         else:
             pos, vel = obstacles.positions(t), obstacles.velocities(t)
         dq = np.empty(self.nv)
+        vel_out = np.empty((len(obstacles), 3))
+        flat = vel_out.reshape(-1)
         try:
-            status = self.core.step_checked(q, xdot, pos, vel, dq, self.diag)
+            status = self.core.step_checked(q, xdot, pos, vel, dq, self.diag, flat)
         except TypeError:  # not float64 vectors: let the checked path convert or reject
             return None
-        if status:
+        if status & 7:
             return None
-        return StepResult(dq, self.diagnostics(t, dq))
+        return StepResult(dq, self.diagnostics(t, dq, vel_out if status else _NO_VELOCITY))
 
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))
         self.core.run(np.ascontiguousarray(q0, dtype=float), inputs, rec, report_every, progress)
 
-    def diagnostics(self, t: float, dq: np.ndarray) -> StepDiagnostics:
+    def diagnostics(
+        self, t: float, dq: np.ndarray, obstacle_velocity: np.ndarray = _NO_VELOCITY
+    ) -> StepDiagnostics:
         """The :class:`StepDiagnostics` of the last step (at ``t``, velocity ``dq``).
 
-        Built from the diagnostics array; ``state`` is what the Python step returns for the
-        options the core runs (no filtered obstacle velocities).
+        Built from the diagnostics array; ``state`` carries ``t``, ``dq`` and the step's
+        filtered obstacle velocities, shape (K, 3) or (0, 3) when there are none.
         """
         d = self.diag
         v = d.tolist()
@@ -259,6 +277,7 @@ class CoreStep:
             int(v[6]),
             v[7],
             v[8],
-            safety_weight=1.0 if mode == "safety" else 0.0,
-            state=SolverState(float(t), dq, _NO_VELOCITY),
+            self_clearance=v[31],
+            safety_weight=v[30],
+            state=SolverState(float(t), dq, obstacle_velocity),
         )
