@@ -49,8 +49,8 @@ def _scenario_options() -> dict[str, SolverOptions]:
 
 
 #: The paper's law (step gains, closest pair, hard safety switch, unfiltered feed-forward),
-#: with every option of it; acceleration limits and self-collision rows run the Python step
-#: (see ``pinavoid._core.step.unsupported``).
+#: with every option of it; acceleration limits run the Python step (see
+#: ``pinavoid._core.step.unsupported``).
 CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
 #: The continuous default law (multi="blend", priority="blend", the feed-forward filter).
 BLEND_LAW = SolverOptions(self_collision=False)
@@ -59,14 +59,13 @@ BLEND_LAW = SolverOptions(self_collision=False)
 def _core_runs(o: SolverOptions) -> bool:
     from pinavoid._core.step import unsupported
 
-    return unsupported(o.replace(self_collision=False), None) is None
+    return unsupported(o, None) is None
 
 
 _ALL_SCENARIO_OPTIONS = _scenario_options()
-# the scenario option sets the core runs (self-collision off: the core has no self rows)
-SCENARIO_OPTIONS = {
-    k: o.replace(self_collision=False) for k, o in _ALL_SCENARIO_OPTIONS.items() if _core_runs(o)
-}
+# the scenario option sets the core runs (self-collision as the files say: on by default for
+# the panda and the xarm7)
+SCENARIO_OPTIONS = {k: o for k, o in _ALL_SCENARIO_OPTIONS.items() if _core_runs(o)}
 PYTHON_ONLY_OPTIONS = {k: o for k, o in _ALL_SCENARIO_OPTIONS.items() if not _core_runs(o)}
 # one change from the core's law for each option the scenarios leave alone
 VARIATIONS = {
@@ -95,8 +94,18 @@ BLEND_VARIATIONS = {
     "blend_no_filter": {"feedforward_time_constant": 0.0},
     "blend_joint_limits": {"joint_limit_margin": 0.4, "safety_distance": 0.005},
 }
+# self-collision rows (on where the robot has an SRDF or > 3 moving links), with a wide d1 so
+# that random configurations bring self pairs within range
+SELF_VARIATIONS = {
+    "self_blend": {},
+    "self_blend_safety": {"safety_distance": 0.02, "safety_band": 0.02},
+    "self_paper": {**PAPER_LAW},
+    "self_paper_all_safety": {**PAPER_LAW, "multi": "all", "safety_distance": 0.03},
+}
+SELF_LAW = SolverOptions(self_collision=True, d1=0.08, d2=0.04)
 ALL_OPTIONS = {
     **SCENARIO_OPTIONS,
+    **{k: SELF_LAW.replace(**v) for k, v in SELF_VARIATIONS.items()},
     **{k: CORE_LAW.replace(**v) for k, v in VARIATIONS.items()},
     **{k: BLEND_LAW.replace(**v) for k, v in BLEND_VARIATIONS.items()},
 }
@@ -126,14 +135,28 @@ def _tolerance(solver, diag, obs, t) -> float:
     its directions are fixed by the SVD to :math:`\\epsilon\\,\\sigma_1/\\sigma_r` (the smallest
     singular value kept), so nearly dependent rows (several pairs on neighbouring links) let
     two correct SVDs differ by more than 1e-12.
+
+    A pair in penetration (distance < 0) has its witness points from Coal's EPA, which stops
+    at its own tolerance: capsule placements that differ at round-off (Eigen's and numpy's
+    products) can move them by more than 1e-12, so such steps are compared to 1e-9 (seen on
+    random chains with several penetrating pairs in the blend).
     """
+    penetrating = diag.clearance < 0.0 or diag.self_clearance < 0.0
     if diag.mode != "safety":
-        return 1e-12
+        return 1e-9 if penetrating else 1e-12
     o = solver.options
     # the step left its kinematics in solver.data
     pairs = solver.screen.compute(solver.data, as_obstacle_set(obs), t, o.d1).pairs
-    N = np.array([solver.normal_row(p) for p in pairs if p.distance < o.d1])
-    S = np.linalg.svd(N, compute_uv=False)
+    rows = [solver.normal_row(p) for p in pairs if p.distance < o.d1]
+    if solver.self_screen is not None:
+        from pinavoid.selfcollision import relative_normal_row
+
+        for p in solver.self_screen.compute(solver.data, o.d1):
+            if p.distance < o.d1:
+                rows.append(relative_normal_row(solver.model, solver.data, p))
+    if not rows:
+        return 1e-12
+    S = np.linalg.svd(np.array(rows), compute_uv=False)
     kept = S[S > o.rank_tol * max(1.0, S[0])]
     if kept.size == 0:
         return 1e-12
@@ -149,6 +172,8 @@ def _assert_same_state(a, b):
 
 
 def _assert_same(robot, task, options, rng, n_states=25):
+    if options.self_collision and not AvoidanceSolver(robot, task, options).self_collision:
+        options = options.replace(self_collision=None)  # no pairs on this robot (the 3R)
     py = AvoidanceSolver(robot, task, options, backend="python")
     co = AvoidanceSolver(robot, task, options)
     assert co.backend == "core" and py.backend == "python"
@@ -170,7 +195,10 @@ def _assert_same(robot, task, options, rng, n_states=25):
             c0 = co.step(q0, xdot, obs, t0).diagnostics.state
             _assert_same_state(p0, c0)
             # the executed velocity may differ from the step's (clamping)
-            state = p0._replace(dq=p0.dq * 0.5)
+            # and the filter's memory differs from the sensed velocity (an obstacle that
+            # changed speed): the filter moves it dt / (tau + dt) of the way
+            ov = p0.obstacle_velocity + rng.normal(size=np.shape(p0.obstacle_velocity)) * 0.2
+            state = p0._replace(dq=p0.dq * 0.5, obstacle_velocity=ov)
             if len(obs) and rng.random() < 0.3:  # a state from another obstacle list
                 state = state._replace(obstacle_velocity=np.zeros((0, 3)))
         a, b = py.step(q, xdot, obs, t, state), co.step(q, xdot, obs, t, state)
@@ -192,6 +220,12 @@ def _assert_same(robot, task, options, rng, n_states=25):
             x, y = getattr(da, name), getattr(db, name)
             tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
             assert x == y or abs(x - y) <= tol, (name, x, y)
+        assert math.isnan(da.self_clearance) == math.isnan(db.self_clearance)
+        if not math.isnan(da.self_clearance):  # the exact minimum over every self pair
+            x, y = da.self_clearance, db.self_clearance
+            assert x == y or abs(x - y) <= 1e-12, ("self_clearance", x, y)
+            if py.self_screen.compute(py.data, options.activation_distance):
+                modes.add("self")  # a self pair was within range
         assert math.isnan(da.ns_sigma_min) == math.isnan(db.ns_sigma_min)
         if not math.isnan(da.ns_sigma_min):
             assert abs(da.ns_sigma_min - db.ns_sigma_min) <= 1e-12
@@ -213,7 +247,11 @@ def _assert_same(robot, task, options, rng, n_states=25):
                 "obstacle_velocity",
             ):
                 np.testing.assert_allclose(
-                    getattr(pb, name), getattr(pa, name), rtol=0, atol=1e-12, err_msg=name
+                    getattr(pb, name),
+                    getattr(pa, name),
+                    rtol=0,
+                    atol=1e-9 if pa.distance < 0.0 else 1e-12,  # EPA: see _tolerance
+                    err_msg=name,
                 )
     return modes
 
@@ -230,6 +268,8 @@ def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
         modes |= _assert_same(robot, task, options, rng)
     if options.avoids:  # the random obstacles do reach the avoidance branch
         assert modes & {"avoiding", "safety"}
+    if name in SELF_VARIATIONS and robot_name != "planar_3r":
+        assert "self" in modes  # and the self rows are exercised
 
 
 @SETTINGS
@@ -268,8 +308,8 @@ def test_whole_runs_agree(path, variant):
     q0 = sc.initial_q(robot)
     o = sc.variants[variant]
     if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
-        # the continuous law and self-collision run the Python step on both backends
-        assert not _core_runs(o) or robot.nq != robot.nv or o.self_collision is not False
+        # acceleration limits run the Python step on both backends
+        assert not _core_runs(o) or robot.nq != robot.nv
         pytest.skip("these options run the Python step (see test_the_continuous_law_falls_back)")
     a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
     b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
@@ -294,7 +334,7 @@ def test_whole_runs_agree(path, variant):
 
 # ---------------------------------------------------------------- selection and errors
 def test_what_the_core_does_not_run_falls_back_to_the_python_step_and_says_why(panda, r3):
-    """Acceleration limits and self-collision rows are not in the core: the Python step runs them."""
+    """Acceleration limits are not in the core: the Python step runs them, and says why."""
     from pinavoid._core.step import unsupported
 
     for name, o in PYTHON_ONLY_OPTIONS.items():
@@ -302,9 +342,9 @@ def test_what_the_core_does_not_run_falls_back_to_the_python_step_and_says_why(p
     # the continuous default law runs in the core
     assert AvoidanceSolver(r3, "planar").backend == "core"
     assert AvoidanceSolver(panda, "position", BLEND_LAW).backend == "core"
-    # the panda (an SRDF, 8 capsules) gets self-collision rows by default
-    s = AvoidanceSolver(panda, "position", CORE_LAW.replace(self_collision=None))
-    assert s.backend == "python" and "self-collision" in s.fallback_reason
+    # the panda (an SRDF, 8 capsules) gets self-collision rows by default, in the core
+    s = AvoidanceSolver(panda, "pose")
+    assert s.self_collision and s.backend == "core", s.fallback_reason
     for base in (CORE_LAW, BLEND_LAW):
         s = AvoidanceSolver(panda, "position", base.replace(max_joint_acceleration=10.0))
         assert s.backend == "python" and "max_joint_acceleration" in s.fallback_reason

@@ -283,12 +283,13 @@ def test_nonfinite_intermediate_is_flagged_and_recorded(r3, monkeypatch):
 
     monkeypatch.setattr(solver_mod, "damped_inverse_apply", broken)
     q = np.deg2rad([60, -60, -120])
-    solver = AvoidanceSolver(r3, "planar")
+    # the Python step (the one the patch breaks; the default law also runs in the core)
+    solver = AvoidanceSolver(r3, "planar", backend="python")
     dq, diag = solver.step(q, np.array([0.0, -0.03]), [Sphere((0.085, 0.05), 0.04)])
     assert diag.nonfinite and np.all(np.isfinite(dq))
     assert not solver.step(q, np.array([0.0, -0.03])).diagnostics.nonfinite  # no obstacle
     task = Task("planar", [0.0, -0.03], 0.01, 1e-3)
-    traj = simulate(r3, task, q, [Sphere((0.085, 0.05), 0.04)])
+    traj = simulate(r3, task, q, [Sphere((0.085, 0.05), 0.04)], backend="python")
     assert traj.series["nonfinite"].all()
 
 

@@ -726,11 +726,7 @@ class AvoidanceSolver:
                 warnings.warn(f"{exc}; using the Python step", RuntimeWarning, stacklevel=2)
                 self.fallback_reason = exc.reason
             else:
-                self.fallback_reason = (
-                    "self-collision rows are not implemented in the core"
-                    if self.self_screen is not None
-                    else unsupported(self.options, robot)
-                )
+                self.fallback_reason = unsupported(self.options, robot)
                 if self.fallback_reason is None:
                     self._core = CoreStep(self)
                     self.backend = "core"

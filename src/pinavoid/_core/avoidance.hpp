@@ -91,6 +91,11 @@ struct AvoidanceModel {
   bool has_velocity_limits = false;
   Vec q_lower, q_upper;  // (nv,) position limits (joint-limit push)
   Options options;
+  // self-collision (selfcollision.SelfCollisionScreen): its capsules (the link capsules,
+  // then the world-fixed ones, joint 0) and the checked pairs (capsule indices, a < b)
+  std::vector<LinkCapsule> self_capsules;
+  std::vector<int> self_a, self_b;
+  bool self_collision() const { return !self_a.empty(); }
 };
 
 /// The obstacles, as Coal shapes with their fixed rotation and bounding radius.
@@ -99,6 +104,13 @@ struct Obstacles {
   std::vector<Mat3> rotations;
   Vec bounding_radii;
   Index size() const { return static_cast<Index>(geometries.size()); }
+};
+
+/// One self-collision pair within range (the fields of SelfPairDistance).
+struct SelfHit {
+  double distance = 0.0;
+  int pair = -1;  // index in AvoidanceModel::self_a / self_b
+  Vec3 point_a, point_b, normal;
 };
 
 /// One link-obstacle pair within range (the fields of PairDistance).
@@ -214,11 +226,17 @@ struct AvoidanceData {
     S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
     centers.resize(am.capsules.size());
     rotations.resize(am.capsules.size());
+    self_centers.resize(am.self_capsules.size());
+    self_rotations.resize(am.self_capsules.size());
+    self_lb.resize(am.self_a.size());
+    self_order.reserve(am.self_a.size());
+    self_hits.reserve(am.self_a.size());
     reserve(am, 1);
   }
   /// Size the pair buffers for K obstacles (outside the step: allocates).
   void reserve(const AvoidanceModel& am, Index n_obstacles) {
-    const Index n_pairs = std::max<Index>(1, static_cast<Index>(am.capsules.size()) * n_obstacles);
+    const Index n_pairs = std::max<Index>(
+        1, static_cast<Index>(am.capsules.size()) * n_obstacles + static_cast<Index>(am.self_a.size()));
     pairs.reserve(n_pairs); cand_link.reserve(n_pairs); cand_obs.reserve(n_pairs);
     N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv); Nw.resize(n_pairs, am.nv);
     demand.resize(n_pairs);
@@ -243,6 +261,11 @@ struct AvoidanceData {
   std::vector<int> cand_link, cand_obs;
   std::vector<Pair> pairs;
   std::vector<int> order;
+  std::vector<Vec3> self_centers;
+  std::vector<Mat3> self_rotations;
+  std::vector<double> self_lb;
+  std::vector<int> self_order;
+  std::vector<SelfHit> self_hits;
   Mat N, M, Nw;
   Vec target, weight, e, ref, demand;
   coal::DistanceRequest request;
@@ -356,6 +379,110 @@ inline double query(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles
                                                                      &ad.solver, ad.request, res);
 }
 
+/// Coal's distance of self pair `k` into `res` (SelfCollisionScreen._distance).
+inline double self_query(const AvoidanceModel& am, AvoidanceData& ad, int k,
+                         coal::DistanceResult& res) {
+  const int ia = am.self_a[k], ib = am.self_b[k];
+  const coal::Transform3s Ta(ad.self_rotations[ia], ad.self_centers[ia]);
+  const coal::Transform3s Tb(ad.self_rotations[ib], ad.self_centers[ib]);
+  res.clear();
+  ++ad.n_narrow;
+  static const coal::DistanceFunctionMatrix table;
+  const coal::CollisionGeometry* o1 = am.self_capsules[ia].geometry.get();
+  const coal::CollisionGeometry* o2 = am.self_capsules[ib].geometry.get();
+  return table.distance_matrix[o1->getNodeType()][o2->getNodeType()](o1, Ta, o2, Tb, &ad.solver,
+                                                                     ad.request, res);
+}
+
+/// The self pair's witness points and escape normal (SelfCollisionScreen._record).
+inline void self_record(const AvoidanceModel& am, const AvoidanceData& ad, int k, double d,
+                        const coal::DistanceResult& res, SelfHit& h) {
+  const Mat3& Ra = ad.self_rotations[am.self_a[k]];
+  const Mat3& Rb = ad.self_rotations[am.self_b[k]];
+  h.distance = d;
+  h.pair = k;
+  h.point_a = res.nearest_points[0];
+  h.point_b = res.nearest_points[1];
+  Vec3 n = -res.normal;  // Coal's normal points from a to b
+  const double nn = std::sqrt(n.dot(n));
+  if (nn > 1e-9 && std::isfinite(nn)) {
+    n /= nn;
+  } else {
+    const Vec3 diff = h.point_a - h.point_b;
+    const double nd = diff.norm();
+    if (nd > 1e-9) {
+      n = diff / nd;
+    } else {
+      n = Ra.col(2).cross(Rb.col(2));
+      const double nc = n.norm();
+      n = nc > 1e-9 ? Vec3(n / nc) : Vec3(Ra.col(0));
+    }
+  }
+  h.normal = n;
+}
+
+/// The screen's lower bound on self pair k's distance (selfcollision._bound minus radii).
+inline double self_bound(const AvoidanceModel& am, const AvoidanceData& ad, int k) {
+  const int ia = am.self_a[k], ib = am.self_b[k];
+  const Vec3 ua = ad.self_rotations[ia].col(2);
+  const Vec3 hub = ad.self_rotations[ib].col(2) * am.self_capsules[ib].half_length;
+  const Vec3 c = ad.self_centers[ib] - ad.self_centers[ia];
+  const Vec3 d1 = c + hub, d0 = c - hub;
+  const double ha = am.self_capsules[ia].half_length;
+  const double z0 = d0.dot(ua), z1 = d1.dot(ua);
+  const double dz = std::max(std::max(std::min(z0, z1) - ha, -std::max(z0, z1) - ha), 0.0);
+  const Vec3 w0 = d0 - z0 * ua;
+  const Vec3 e = d1 - z1 * ua - w0;
+  const double ee = e.dot(e);
+  const double t = std::min(std::max(-w0.dot(e) / std::max(ee, 1e-300), 0.0), 1.0);
+  const Vec3 w = w0 + t * e;
+  return std::sqrt(dz * dz + w.dot(w)) -
+         (am.self_capsules[ia].radius + am.self_capsules[ib].radius);
+}
+
+/// Self pairs within `within` into ad.self_hits (closest first) and the exact smallest self
+/// distance (SelfCollisionScreen.compute, then .closest when none is in range).
+inline double self_screen(const pinocchio::Data& data, const AvoidanceModel& am,
+                          AvoidanceData& ad, double within) {
+  ad.self_hits.clear();
+  for (size_t l = 0; l < am.self_capsules.size(); ++l) {
+    const LinkCapsule& c = am.self_capsules[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    ad.self_rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    ad.self_centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    ad.self_centers[l] += oMi.translation();
+  }
+  const int P = static_cast<int>(am.self_a.size());
+  for (int k = 0; k < P; ++k) ad.self_lb[k] = self_bound(am, ad, k);
+  for (int k = 0; k < P; ++k) {
+    if (!(ad.self_lb[k] <= within)) continue;
+    const double d = self_query(am, ad, k, ad.result);
+    if (d <= within) {
+      ad.self_hits.emplace_back();
+      self_record(am, ad, k, d, ad.result, ad.self_hits.back());
+    }
+  }
+  if (!ad.self_hits.empty()) {
+    // stable insertion sort by distance (Python's list.sort is stable)
+    for (size_t i = 1; i < ad.self_hits.size(); ++i)
+      for (size_t j = i; j > 0 && ad.self_hits[j].distance < ad.self_hits[j - 1].distance; --j)
+        std::swap(ad.self_hits[j], ad.self_hits[j - 1]);
+    return ad.self_hits.front().distance;
+  }
+  // branch and bound in the order of the bounds: exact
+  ad.self_order.resize(P);
+  for (int k = 0; k < P; ++k) ad.self_order[k] = k;
+  for (int i = 1; i < P; ++i)  // stable insertion sort (np.argsort kind="stable")
+    for (int j = i; j > 0 && ad.self_lb[ad.self_order[j]] < ad.self_lb[ad.self_order[j - 1]]; --j)
+      std::swap(ad.self_order[j], ad.self_order[j - 1]);
+  double best = std::numeric_limits<double>::infinity();
+  for (int k : ad.self_order) {
+    if (ad.self_lb[k] > best) break;
+    best = std::min(best, self_query(am, ad, k, ad.result));
+  }
+  return best;
+}
+
 inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::DistanceResult& res,
                    Pair& p) {
   p.distance = d;
@@ -459,7 +586,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
       ad.vel_ff = prev_vel + (dt / (tau + dt)) * (vel - prev_vel);
   }
 
-  if (o.avoids() && !am.capsules.empty() && obs.size() > 0) {
+  double self_clear = std::numeric_limits<double>::quiet_NaN();
+  if (o.avoids() && ((!am.capsules.empty() && obs.size() > 0) || am.self_collision())) {
     // ---- the link-frame screen (paper eqs. 1-3) and Coal's narrow phase
     const double within = o.activation_distance();
     const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
@@ -512,13 +640,15 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           std::swap(ad.pairs[j], ad.pairs[j - 1]);
     }
 
+    Index rows = 0;
+    double a_max = 0.0, a_min = std::numeric_limits<double>::infinity();
     if (!ad.pairs.empty()) {
       closest = &ad.pairs.front();
       clearance = closest->distance;
       gains(clearance, o, a0, b0);
+    }
+    {
       // ---- the normal rows n^T J_S = (n; r x n)^T J_joint
-      Index rows = 0;
-      double a_max = 0.0, a_min = std::numeric_limits<double>::infinity();
       for (const Pair& p : ad.pairs) {
         double a, b;
         gains(p.distance, o, a, b);
@@ -541,12 +671,43 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
         a_min = std::min(a_min, a);
         ++rows;
       }
+      if (am.self_collision()) {
+        // ---- the self rows n^T (J_Sa - J_Sb) (selfcollision.relative_normal_row), escape
+        // target b v_esc (no feed-forward)
+        self_clear = internal::self_screen(data, am, ad, within);
+        for (const SelfHit& hit : ad.self_hits) {
+          double a, b;
+          gains(hit.distance, o, a, b);
+          if (a <= 0.0) continue;
+          ad.N.row(rows).setZero();
+          const int joints[2] = {am.self_capsules[am.self_a[hit.pair]].joint_id,
+                                 am.self_capsules[am.self_b[hit.pair]].joint_id};
+          for (int side = 0; side < 2; ++side) {
+            const int jid = joints[side];
+            if (jid == 0) continue;
+            ad.Jj.setZero();
+            pinocchio::getJointJacobian(model, data, jid, pinocchio::LOCAL_WORLD_ALIGNED, ad.Jj);
+            const Vec3 r = (side == 0 ? hit.point_a : hit.point_b) - data.oMi[jid].translation();
+            Eigen::Matrix<double, 6, 1> w;
+            w << hit.normal, r.cross(hit.normal);
+            if (side == 0)
+              ad.N.row(rows).noalias() += w.transpose() * ad.Jj;
+            else
+              ad.N.row(rows).noalias() -= w.transpose() * ad.Jj;
+          }
+          ad.target[rows] = b * o.escape_speed;
+          ad.weight[rows] = a;
+          a_max = std::max(a_max, a);
+          a_min = std::min(a_min, a);
+          ++rows;
+        }
+      }
       n_active = static_cast<int>(rows);
       if (rows > 0) {
         const auto N = ad.N.topRows(rows);
         const auto target = ad.target.head(rows);
         // ---- the weight of the safety-first velocity (priority "switch" or "blend")
-        const double d_min = clearance;
+        const double d_min = am.self_collision() ? std::min(clearance, self_clear) : clearance;
         if (o.safety) {
           const double band = std::min(o.safety_band, o.d1 - o.safety_distance);
           w_safe = o.priority == Priority::Blend
@@ -648,6 +809,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kHasClosest] = closest != nullptr;
   diag[kNarrowPhase] = ad.n_narrow;
   diag[kSafetyWeight] = w_safe;
+  diag[kSelfClearance] = self_clear;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

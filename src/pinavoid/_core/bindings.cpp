@@ -120,6 +120,40 @@ class Core {
     ad_ = std::make_unique<AvoidanceData>(am_);
   }
 
+  /// Self-collision: the screen's capsules (joint id, placement in the joint, half length,
+  /// radius) and the checked pairs (capsule indices a < b); set once, replaces any earlier.
+  void set_self_collision(const Eigen::VectorXi& joint_ids, const Eigen::Ref<const RowX9>& rot_in_joint,
+                          const Eigen::Ref<const RowX3>& center_in_joint, const Vec& half_length,
+                          const Vec& radius, const Eigen::VectorXi& pair_a,
+                          const Eigen::VectorXi& pair_b) {
+    const Index C = joint_ids.size(), P = pair_a.size();
+    if (rot_in_joint.rows() != C || center_in_joint.rows() != C || half_length.size() != C ||
+        radius.size() != C || pair_b.size() != P)
+      throw nb::value_error("self-collision arrays must have one row per capsule / pair");
+    std::vector<LinkCapsule> caps;
+    for (Index l = 0; l < C; ++l) {
+      LinkCapsule c;
+      c.joint_id = joint_ids[l];
+      if (c.joint_id < 0 || c.joint_id >= model_.njoints)
+        throw nb::value_error("self-collision capsule joint id out of range");
+      c.rotation_in_joint = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+          rot_in_joint.row(l).data());
+      c.center_in_joint = center_in_joint.row(l).transpose();
+      c.half_length = half_length[l];
+      c.radius = radius[l];
+      c.geometry = std::make_shared<coal::Capsule>(c.radius, 2.0 * c.half_length);
+      caps.push_back(c);
+    }
+    for (Index k = 0; k < P; ++k)
+      if (pair_a[k] < 0 || pair_a[k] >= C || pair_b[k] < 0 || pair_b[k] >= C || pair_a[k] == pair_b[k])
+        throw nb::value_error("self-collision pair index out of range");
+    am_.self_capsules = std::move(caps);
+    am_.self_a.assign(pair_a.data(), pair_a.data() + P);
+    am_.self_b.assign(pair_b.data(), pair_b.data() + P);
+    ad_ = std::make_unique<AvoidanceData>(am_);
+    ad_->reserve(am_, std::max<Index>(1, obs_.size()));
+  }
+
   /// Obstacles: kind 0 sphere (radius), 1 capsule (radius, length), 2 box (size x, y, z).
   void set_obstacles(const Eigen::VectorXi& kinds, const Eigen::Ref<const RowX3>& params,
                      const Eigen::Ref<const RowX9>& rotations, const Vec& bounding_radii) {
@@ -222,7 +256,8 @@ class Core {
                   ivec(rec, "link_index", rows), ivec(rec, "obstacle_index", rows),
                   mat(rec, "point_s", rows), mat(rec, "point_obstacle", rows),
                   vec(rec, "sigma_min", rows), vec(rec, "damping", rows),
-                  vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows)};
+                  vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows),
+                  vec(rec, "self_clearance", rows)};
     if (out.q.cols() != model_.nq || out.dq.cols() != am_.nv)
       throw nb::value_error("run: wrong columns in q or dq");
     const Index n = rows - 1;
@@ -269,6 +304,8 @@ NB_MODULE(_ext, m) {
            "model"_a, "data"_a, "ee_frame_id"_a, "task_dim"_a, "joint_ids"_a, "frame_ids"_a,
            "rot_in_joint"_a, "center_in_joint"_a, "half_length"_a, "radius"_a,
            "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
+      .def("set_self_collision", &Core::set_self_collision, "joint_ids"_a, "rot_in_joint"_a,
+           "center_in_joint"_a, "half_length"_a, "radius"_a, "pair_a"_a, "pair_b"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,

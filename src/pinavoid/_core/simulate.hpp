@@ -36,7 +36,7 @@ struct RunOutput {
   Eigen::Ref<Vec> clearance;
   Eigen::Ref<Eigen::VectorXi> link_index, obstacle_index;
   Eigen::Ref<RowMat> point_s, point_obstacle;
-  Eigen::Ref<Vec> sigma_min, damping, gain_a, gain_b, mode;
+  Eigen::Ref<Vec> sigma_min, damping, gain_a, gain_b, mode, self_clearance;
 };
 
 namespace internal {
@@ -154,6 +154,7 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
     out.gain_a[i] = diag[kGainA];
     out.gain_b[i] = diag[kGainB];
     out.mode[i] = diag[kMode];
+    out.self_clearance[i] = diag[kSelfClearance];
     if (K) {
       bool have = diag[kHasClosest] == 1.0;
       if (have) {

@@ -154,6 +154,18 @@ class CoreStep:
             np.ascontiguousarray(hi, dtype=float),
             core_options(solver.options),
         )
+        screen = solver.self_screen
+        if screen is not None:  # the pairs, chosen in Python (SRDF, adjacency), passed once
+            sc = screen.capsules
+            self.core.set_self_collision(
+                np.array([c.joint_id for c in sc], dtype=np.int32),
+                np.array([np.asarray(c.rotation_in_joint).reshape(9) for c in sc]).reshape(-1, 9),
+                np.array([c.center_in_joint for c in sc], dtype=float).reshape(-1, 3),
+                np.array([c.half_length for c in sc], dtype=float),
+                np.array([c.radius for c in sc], dtype=float),
+                np.array([p.index_a for p in screen.pairs], dtype=np.int32),
+                np.array([p.index_b for p in screen.pairs], dtype=np.int32),
+            )
         self.diag = np.zeros(DIAG_SIZE)
         self.run = self._run
         self._obstacles: tuple = ()
