@@ -726,11 +726,7 @@ class AvoidanceSolver:
                 warnings.warn(f"{exc}; using the Python step", RuntimeWarning, stacklevel=2)
                 self.fallback_reason = exc.reason
             else:
-                self.fallback_reason = (
-                    "self-collision rows are not implemented in the core"
-                    if self.self_screen is not None
-                    else unsupported(self.options, robot)
-                )
+                self.fallback_reason = unsupported(self.options, robot)
                 if self.fallback_reason is None:
                     self._core = CoreStep(self)
                     self.backend = "core"
@@ -811,7 +807,7 @@ class AvoidanceSolver:
             A :class:`StepResult`; ``dq`` is always finite.
         """
         if self._core is not None:  # float64 vectors and an ObstacleSet: checked in C++
-            res = self._core.try_step(q, xdot, obstacles, t)
+            res = self._core.try_step(q, xdot, obstacles, t, state)
             if res is not None:
                 return res
         q = self.robot.check_q(q)
@@ -922,7 +918,7 @@ class AvoidanceSolver:
     ) -> StepResult:
         """The step on validated inputs, by the backend in use."""
         if self._core is not None:
-            return self._core.step(q, xdot, obs, t)
+            return self._core.step(q, xdot, obs, t, state)
         return self._step_python(q, xdot, obs, t, state)
 
     def _step_python(

@@ -40,7 +40,8 @@ enum class Method { DlsAvoid = 0, PinvAvoid = 1, Dls = 2, Pinv = 3 };
 enum class GainMapping { Text = 0, Printed = 1 };
 enum class GainProfile { Step = 0, Smooth = 1 };
 enum class NullspaceReference { J1 = 0, Pinv = 1 };
-enum class Multi { Closest = 0, All = 1 };
+enum class Multi { Closest = 0, All = 1, Blend = 2 };
+enum class Priority { Switch = 0, Blend = 1 };
 enum class DampingLaw { Linear = 0, Quadratic = 1 };
 
 struct Options {
@@ -50,8 +51,11 @@ struct Options {
   GainProfile gain_profile = GainProfile::Step;
   double escape_speed = 0.05;
   bool obstacle_feedforward = true;
+  double feedforward_time_constant = 0.0;  // tau of the obstacle-velocity filter [s]
   NullspaceReference nullspace_reference = NullspaceReference::J1;
   Multi multi = Multi::Closest;
+  Priority priority = Priority::Switch;
+  double safety_band = 0.005;
   double sigma0 = 0.04, c0 = 0.04;
   DampingLaw damping_law = DampingLaw::Linear;
   double ns_sigma0 = 0.02, ns_c0 = 0.02;
@@ -87,6 +91,11 @@ struct AvoidanceModel {
   bool has_velocity_limits = false;
   Vec q_lower, q_upper;  // (nv,) position limits (joint-limit push)
   Options options;
+  // self-collision (selfcollision.SelfCollisionScreen): its capsules (the link capsules,
+  // then the world-fixed ones, joint 0) and the checked pairs (capsule indices, a < b)
+  std::vector<LinkCapsule> self_capsules;
+  std::vector<int> self_a, self_b;
+  bool self_collision() const { return !self_a.empty(); }
 };
 
 /// The obstacles, as Coal shapes with their fixed rotation and bounding radius.
@@ -95,6 +104,13 @@ struct Obstacles {
   std::vector<Mat3> rotations;
   Vec bounding_radii;
   Index size() const { return static_cast<Index>(geometries.size()); }
+};
+
+/// One self-collision pair within range (the fields of SelfPairDistance).
+struct SelfHit {
+  double distance = 0.0;
+  int pair = -1;  // index in AvoidanceModel::self_a / self_b
+  Vec3 point_a, point_b, normal;
 };
 
 /// One link-obstacle pair within range (the fields of PairDistance).
@@ -110,7 +126,8 @@ enum Diag : int {
   kSigmaMin = 0, kDamping, kGainA, kGainB, kMode, kClearance, kNActive, kScale, kNsSigmaMin,
   kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
   kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
-  kObstacleVelocity = 26, kNarrowPhase = 29, kDiagSize = 30
+  kObstacleVelocity = 26, kNarrowPhase = 29, kSafetyWeight = 30, kSelfClearance = 31,
+  kDiagSize = 32
 };
 enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
 
@@ -142,6 +159,11 @@ inline void gains(double d, const Options& o, double& a, double& b) {
   a = d_a > inner ? o.gain_a * smoothstep((d_a - d) / std::max(d_a - inner, 1e-12))
                   : o.gain_a * smoothstep((d_a - d) / d_a);
   b = o.gain_b * smoothstep((d_b - d) / d_b);
+}
+
+/// Weight of the safety-first velocity (solver.priority_weight).
+inline double priority_weight(double clearance, double safety_distance, double band) {
+  return smoothstep((safety_distance + band - clearance) / band);
 }
 
 /// Joint-limit push (limits.joint_limit_velocity), written into v; true if any entry != 0.
@@ -199,20 +221,29 @@ struct AvoidanceData {
         svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
         svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
         dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
-        dq_t(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
+        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
     const Index k = std::min<Index>(am.task_dim, am.nv);
     S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
     centers.resize(am.capsules.size());
     rotations.resize(am.capsules.size());
+    self_centers.resize(am.self_capsules.size());
+    self_rotations.resize(am.self_capsules.size());
+    self_lb.resize(am.self_a.size());
+    self_order.reserve(am.self_a.size());
+    self_hits.reserve(am.self_a.size());
     reserve(am, 1);
   }
   /// Size the pair buffers for K obstacles (outside the step: allocates).
   void reserve(const AvoidanceModel& am, Index n_obstacles) {
-    const Index n_pairs = std::max<Index>(1, static_cast<Index>(am.capsules.size()) * n_obstacles);
+    const Index n_pairs = std::max<Index>(
+        1, static_cast<Index>(am.capsules.size()) * n_obstacles + static_cast<Index>(am.self_a.size()));
     pairs.reserve(n_pairs); cand_link.reserve(n_pairs); cand_obs.reserve(n_pairs);
-    N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv);
+    N.resize(n_pairs, am.nv); M.resize(n_pairs, am.nv); Nw.resize(n_pairs, am.nv);
+    demand.resize(n_pairs);
     target.resize(n_pairs); weight.resize(n_pairs); e.resize(n_pairs); ref.resize(n_pairs);
     order.reserve(n_pairs);
+    vel_ff.resize(n_obstacles, 3);
+    vel_prev.resize(n_obstacles, 3);
   }
 
   Mat J6, Jj, J, JP;
@@ -220,14 +251,23 @@ struct AvoidanceData {
   SvdPool svd_pool;
   Vec S, f, finv, utx;
   Mat eye, P, PN;
-  Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, coef, qbuf, e_task;
+  Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, dq_safe, coef, qbuf, e_task;
+  // filtered obstacle velocities of the step (SolverState.obstacle_velocity) and the
+  // previous step's (the run loop's state); has_vel_ff: the state carries them
+  Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> vel_ff, vel_prev;
+  bool has_vel_ff = false;
   std::vector<Vec3> centers;
   std::vector<Mat3> rotations;
   std::vector<int> cand_link, cand_obs;
   std::vector<Pair> pairs;
   std::vector<int> order;
-  Mat N, M;
-  Vec target, weight, e, ref;
+  std::vector<Vec3> self_centers;
+  std::vector<Mat3> self_rotations;
+  std::vector<double> self_lb;
+  std::vector<int> self_order;
+  std::vector<SelfHit> self_hits;
+  Mat N, M, Nw;
+  Vec target, weight, e, ref, demand;
   coal::DistanceRequest request;
   // coal::distance's own solver, made once (the free function builds one per call, which
   // allocates GJK/EPA storage); same shape-shape functions, same results
@@ -271,6 +311,53 @@ double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::Matri
   return r ? S[r - 1] : 0.0;
 }
 
+/// The damped projector onto the row space of M (solver.damped_row_projector) into out.
+template <typename MatM>
+void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, double c0,
+                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out) {
+  const auto& svd = pool.compute(M);
+  const auto& S = svd.singularValues();
+  const Index r = S.size();
+  auto f = coef.head(r);
+  for (Index i = 0; i < r; ++i) {
+    const double s = S[i];
+    f[i] = s > 0.0 ? s * s / (s * s + damping(s, sigma0, c0, law)) : 0.0;
+  }
+  const auto Vr = svd.matrixV().leftCols(r);
+  out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+}
+
+/// The task in P_N (ad.PN) after the avoidance velocity ad.dq_avoid, into ad.dq_safe:
+/// dq_avoid + P_N [J P_N]^+_C (xdot - J dq_avoid).
+template <typename VecX>
+void safety_task(AvoidanceData& ad, const Eigen::MatrixBase<VecX>& xdot, const Options& o) {
+  ad.JP.noalias() = ad.J * ad.PN;
+  ad.e_task = xdot;
+  ad.e_task.noalias() -= ad.J * ad.dq_avoid;
+  damped_inverse_apply(ad.JP, ad.e_task, o.sigma0, o.c0, o.damping_law, ad.svd_pool, ad.coef,
+                       ad.dq_t);
+  ad.dq_safe = ad.dq_avoid;
+  ad.dq_safe.noalias() += ad.PN * ad.dq_t;
+}
+
+/// Avoidance first, the task in the hard null space of the rows (solver._safety_step),
+/// into ad.dq_safe.
+template <typename MatN, typename VecT, typename VecX>
+void safety_step(AvoidanceData& ad, const Eigen::MatrixBase<MatN>& N,
+                 const Eigen::MatrixBase<VecT>& target, const Eigen::MatrixBase<VecX>& xdot,
+                 const Options& o) {
+  damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law, ad.svd_pool, ad.coef,
+                       ad.dq_avoid);
+  const auto& svdN = ad.svd_pool.compute(N);
+  const auto& SN = svdN.singularValues();
+  const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
+  Index rN = 0;
+  for (Index i = 0; i < SN.size(); ++i) rN += SN[i] > tolN;
+  ad.PN = ad.eye;
+  ad.PN.noalias() -= svdN.matrixV().leftCols(rN) * svdN.matrixV().leftCols(rN).transpose();
+  safety_task(ad, xdot, o);
+}
+
 inline Vec3 fallback_normal(const Vec3& axis) {
   const Vec3 helper = std::abs(axis[2]) < 0.9 ? Vec3(0, 0, 1) : Vec3(1, 0, 0);
   const Vec3 n = axis.cross(helper);
@@ -290,6 +377,110 @@ inline double query(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles
   const coal::CollisionGeometry* o2 = obs.geometries[k].get();
   return table.distance_matrix[o1->getNodeType()][o2->getNodeType()](o1, T_link, o2, T_obs,
                                                                      &ad.solver, ad.request, res);
+}
+
+/// Coal's distance of self pair `k` into `res` (SelfCollisionScreen._distance).
+inline double self_query(const AvoidanceModel& am, AvoidanceData& ad, int k,
+                         coal::DistanceResult& res) {
+  const int ia = am.self_a[k], ib = am.self_b[k];
+  const coal::Transform3s Ta(ad.self_rotations[ia], ad.self_centers[ia]);
+  const coal::Transform3s Tb(ad.self_rotations[ib], ad.self_centers[ib]);
+  res.clear();
+  ++ad.n_narrow;
+  static const coal::DistanceFunctionMatrix table;
+  const coal::CollisionGeometry* o1 = am.self_capsules[ia].geometry.get();
+  const coal::CollisionGeometry* o2 = am.self_capsules[ib].geometry.get();
+  return table.distance_matrix[o1->getNodeType()][o2->getNodeType()](o1, Ta, o2, Tb, &ad.solver,
+                                                                     ad.request, res);
+}
+
+/// The self pair's witness points and escape normal (SelfCollisionScreen._record).
+inline void self_record(const AvoidanceModel& am, const AvoidanceData& ad, int k, double d,
+                        const coal::DistanceResult& res, SelfHit& h) {
+  const Mat3& Ra = ad.self_rotations[am.self_a[k]];
+  const Mat3& Rb = ad.self_rotations[am.self_b[k]];
+  h.distance = d;
+  h.pair = k;
+  h.point_a = res.nearest_points[0];
+  h.point_b = res.nearest_points[1];
+  Vec3 n = -res.normal;  // Coal's normal points from a to b
+  const double nn = std::sqrt(n.dot(n));
+  if (nn > 1e-9 && std::isfinite(nn)) {
+    n /= nn;
+  } else {
+    const Vec3 diff = h.point_a - h.point_b;
+    const double nd = diff.norm();
+    if (nd > 1e-9) {
+      n = diff / nd;
+    } else {
+      n = Ra.col(2).cross(Rb.col(2));
+      const double nc = n.norm();
+      n = nc > 1e-9 ? Vec3(n / nc) : Vec3(Ra.col(0));
+    }
+  }
+  h.normal = n;
+}
+
+/// The screen's lower bound on self pair k's distance (selfcollision._bound minus radii).
+inline double self_bound(const AvoidanceModel& am, const AvoidanceData& ad, int k) {
+  const int ia = am.self_a[k], ib = am.self_b[k];
+  const Vec3 ua = ad.self_rotations[ia].col(2);
+  const Vec3 hub = ad.self_rotations[ib].col(2) * am.self_capsules[ib].half_length;
+  const Vec3 c = ad.self_centers[ib] - ad.self_centers[ia];
+  const Vec3 d1 = c + hub, d0 = c - hub;
+  const double ha = am.self_capsules[ia].half_length;
+  const double z0 = d0.dot(ua), z1 = d1.dot(ua);
+  const double dz = std::max(std::max(std::min(z0, z1) - ha, -std::max(z0, z1) - ha), 0.0);
+  const Vec3 w0 = d0 - z0 * ua;
+  const Vec3 e = d1 - z1 * ua - w0;
+  const double ee = e.dot(e);
+  const double t = std::min(std::max(-w0.dot(e) / std::max(ee, 1e-300), 0.0), 1.0);
+  const Vec3 w = w0 + t * e;
+  return std::sqrt(dz * dz + w.dot(w)) -
+         (am.self_capsules[ia].radius + am.self_capsules[ib].radius);
+}
+
+/// Self pairs within `within` into ad.self_hits (closest first) and the exact smallest self
+/// distance (SelfCollisionScreen.compute, then .closest when none is in range).
+inline double self_screen(const pinocchio::Data& data, const AvoidanceModel& am,
+                          AvoidanceData& ad, double within) {
+  ad.self_hits.clear();
+  for (size_t l = 0; l < am.self_capsules.size(); ++l) {
+    const LinkCapsule& c = am.self_capsules[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    ad.self_rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    ad.self_centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    ad.self_centers[l] += oMi.translation();
+  }
+  const int P = static_cast<int>(am.self_a.size());
+  for (int k = 0; k < P; ++k) ad.self_lb[k] = self_bound(am, ad, k);
+  for (int k = 0; k < P; ++k) {
+    if (!(ad.self_lb[k] <= within)) continue;
+    const double d = self_query(am, ad, k, ad.result);
+    if (d <= within) {
+      ad.self_hits.emplace_back();
+      self_record(am, ad, k, d, ad.result, ad.self_hits.back());
+    }
+  }
+  if (!ad.self_hits.empty()) {
+    // stable insertion sort by distance (Python's list.sort is stable)
+    for (size_t i = 1; i < ad.self_hits.size(); ++i)
+      for (size_t j = i; j > 0 && ad.self_hits[j].distance < ad.self_hits[j - 1].distance; --j)
+        std::swap(ad.self_hits[j], ad.self_hits[j - 1]);
+    return ad.self_hits.front().distance;
+  }
+  // branch and bound in the order of the bounds: exact
+  ad.self_order.resize(P);
+  for (int k = 0; k < P; ++k) ad.self_order[k] = k;
+  for (int i = 1; i < P; ++i)  // stable insertion sort (np.argsort kind="stable")
+    for (int j = i; j > 0 && ad.self_lb[ad.self_order[j]] < ad.self_lb[ad.self_order[j - 1]]; --j)
+      std::swap(ad.self_order[j], ad.self_order[j - 1]);
+  double best = std::numeric_limits<double>::infinity();
+  for (int k : ad.self_order) {
+    if (ad.self_lb[k] > best) break;
+    best = std::min(best, self_query(am, ad, k, ad.result));
+  }
+  return best;
 }
 
 inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::DistanceResult& res,
@@ -318,6 +509,10 @@ using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::
 
 /// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
 ///
+/// The state: `prev_vel` (the previous step's filtered obstacle velocities, or 0 rows),
+/// `has_state` (a previous step exists) and `dt` (time since it); the step's filtered
+/// velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
+///
 /// Computes the joint Jacobians and frame placements of q into `data`, the task Jacobian of
 /// the end-effector frame, its SVD and adaptive DLS (eq. 17), the link-frame screen and Coal's
 /// narrow phase against `obs` placed at `pos` (velocities `vel`), the null-space avoidance
@@ -328,7 +523,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           pinocchio::DataTpl<Scalar, Opt, JointCollectionTpl>& data, const AvoidanceModel& am,
           AvoidanceData& ad, const Eigen::MatrixBase<ConfigVectorType>& q,
           const Eigen::MatrixBase<TaskVectorType>& xdot, const Obstacles& obs, const PosRef& pos,
-          const PosRef& vel, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+          const PosRef& vel, const PosRef& prev_vel, bool has_state, double dt,
+          Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
   const Options& o = am.options;
   const Index m = am.task_dim, n = am.nv;
   ad.n_narrow = 0;
@@ -373,11 +569,25 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   double ns_sigma = std::numeric_limits<double>::quiet_NaN();
   int mode = o.method == Method::Pinv ? kPlain : kTracking;
   int n_active = 0;
+  double w_safe = 0.0;
   const Pair* closest = nullptr;
   ad.dq = ad.dq_task;
   ad.pairs.clear();
+  // ---- the obstacle velocities fed forward (solver._obstacle_velocities, filter_velocity)
+  const Index K_obs = obs.size();
+  const double tau = o.feedforward_time_constant;
+  ad.has_vel_ff = o.avoids() && tau > 0.0 && K_obs > 0;
+  if (ad.has_vel_ff) {
+    if (!has_state || prev_vel.rows() != K_obs)
+      ad.vel_ff = vel;
+    else if (dt <= 0.0)
+      ad.vel_ff = prev_vel;
+    else
+      ad.vel_ff = prev_vel + (dt / (tau + dt)) * (vel - prev_vel);
+  }
 
-  if (o.avoids() && !am.capsules.empty() && obs.size() > 0) {
+  double self_clear = std::numeric_limits<double>::quiet_NaN();
+  if (o.avoids() && ((!am.capsules.empty() && obs.size() > 0) || am.self_collision())) {
     // ---- the link-frame screen (paper eqs. 1-3) and Coal's narrow phase
     const double within = o.activation_distance();
     const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
@@ -430,20 +640,24 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           std::swap(ad.pairs[j], ad.pairs[j - 1]);
     }
 
+    Index rows = 0;
+    double a_max = 0.0, a_min = std::numeric_limits<double>::infinity();
     if (!ad.pairs.empty()) {
       closest = &ad.pairs.front();
       clearance = closest->distance;
       gains(clearance, o, a0, b0);
+    }
+    {
       // ---- the normal rows n^T J_S = (n; r x n)^T J_joint
-      Index rows = 0;
-      double a_max = 0.0, a_min = std::numeric_limits<double>::infinity();
       for (const Pair& p : ad.pairs) {
         double a, b;
         gains(p.distance, o, a, b);
         if (a <= 0.0) continue;
         double speed = b * o.escape_speed;
         if (o.obstacle_feedforward)
-          speed += std::max(vel.row(p.obstacle_index).dot(p.normal.transpose()), 0.0);
+          speed += std::max(ad.has_vel_ff ? ad.vel_ff.row(p.obstacle_index).dot(p.normal.transpose())
+                                          : vel.row(p.obstacle_index).dot(p.normal.transpose()),
+                            0.0);
         const int jid = am.capsules[p.link_index].joint_id;
         ad.Jj.setZero();
         pinocchio::getJointJacobian(model, data, jid, pinocchio::LOCAL_WORLD_ALIGNED, ad.Jj);
@@ -457,44 +671,96 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
         a_min = std::min(a_min, a);
         ++rows;
       }
+      if (am.self_collision()) {
+        // ---- the self rows n^T (J_Sa - J_Sb) (selfcollision.relative_normal_row), escape
+        // target b v_esc (no feed-forward)
+        self_clear = internal::self_screen(data, am, ad, within);
+        for (const SelfHit& hit : ad.self_hits) {
+          double a, b;
+          gains(hit.distance, o, a, b);
+          if (a <= 0.0) continue;
+          ad.N.row(rows).setZero();
+          const int joints[2] = {am.self_capsules[am.self_a[hit.pair]].joint_id,
+                                 am.self_capsules[am.self_b[hit.pair]].joint_id};
+          for (int side = 0; side < 2; ++side) {
+            const int jid = joints[side];
+            if (jid == 0) continue;
+            ad.Jj.setZero();
+            pinocchio::getJointJacobian(model, data, jid, pinocchio::LOCAL_WORLD_ALIGNED, ad.Jj);
+            const Vec3 r = (side == 0 ? hit.point_a : hit.point_b) - data.oMi[jid].translation();
+            Eigen::Matrix<double, 6, 1> w;
+            w << hit.normal, r.cross(hit.normal);
+            if (side == 0)
+              ad.N.row(rows).noalias() += w.transpose() * ad.Jj;
+            else
+              ad.N.row(rows).noalias() -= w.transpose() * ad.Jj;
+          }
+          ad.target[rows] = b * o.escape_speed;
+          ad.weight[rows] = a;
+          a_max = std::max(a_max, a);
+          a_min = std::min(a_min, a);
+          ++rows;
+        }
+      }
       n_active = static_cast<int>(rows);
       if (rows > 0) {
         const auto N = ad.N.topRows(rows);
         const auto target = ad.target.head(rows);
-        if (o.safety && clearance < o.safety_distance) {
-          // ---- safety priority: avoidance first, the task in the null space of the rows
-          internal::damped_inverse_apply(N, target, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
-                                         ad.svd_pool, ad.coef, ad.dq_avoid);
-          const auto& svdN = ad.svd_pool.compute(N);
-          const auto& SN = svdN.singularValues();
-          const double tolN = o.rank_tol * std::max(1.0, SN.size() ? SN[0] : 0.0);
-          Index rN = 0;
-          for (Index i = 0; i < SN.size(); ++i) rN += SN[i] > tolN;
-          ad.PN = ad.eye;
-          ad.PN.noalias() -= svdN.matrixV().leftCols(rN) * svdN.matrixV().leftCols(rN).transpose();
-          ad.JP.noalias() = ad.J * ad.PN;
-          ad.e_task = xdot;
-          ad.e_task.noalias() -= ad.J * ad.dq_avoid;
-          internal::damped_inverse_apply(ad.JP, ad.e_task, o.sigma0, o.c0, o.damping_law,
-                                         ad.svd_pool, ad.coef, ad.dq_t);
-          ad.dq = ad.dq_avoid;
-          ad.dq.noalias() += ad.PN * ad.dq_t;
+        // ---- the weight of the safety-first velocity (priority "switch" or "blend")
+        const double d_min = am.self_collision() ? std::min(clearance, self_clear) : clearance;
+        if (o.safety) {
+          const double band = std::min(o.safety_band, o.d1 - o.safety_distance);
+          w_safe = o.priority == Priority::Blend
+                       ? priority_weight(d_min, o.safety_distance, band)
+                       : (d_min < o.safety_distance ? 1.0 : 0.0);
+        }
+        ad.P = ad.eye;
+        ad.P.noalias() -= Vr * Vr.transpose();
+        auto ref = ad.ref.head(rows);
+        if (o.nullspace_reference == NullspaceReference::J1) {
+          ref.noalias() = N * ad.dq_task;
+        } else {
+          ad.tmp.head(k) = ad.finv.cwiseProduct(ad.utx);
+          ad.h.noalias() = V * ad.tmp.head(k);
+          ref.noalias() = N * ad.h;
+        }
+        auto M = ad.M.topRows(rows);
+        auto e = ad.e.head(rows);
+        if (o.multi == Multi::Blend) {
+          // ---- the continuous law: rows weighted by sqrt(a_i / A), demand a_i e_i
+          const double A = o.gain_a > 0.0 ? o.gain_a : 1.0;
+          auto Nw = ad.Nw.topRows(rows);
+          auto demand = ad.demand.head(rows);
+          for (Index i = 0; i < rows; ++i) {
+            const double sw = std::sqrt(ad.weight[i] / A);
+            demand[i] = ad.weight[i] * (target[i] - ref[i]);
+            Nw.row(i) = N.row(i) * sw;
+            e[i] = sw * demand[i];
+          }
+          M.noalias() = Nw * ad.P;
+          ns_sigma = internal::damped_inverse_apply(M, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                                    ad.svd_pool, ad.coef, ad.h);
+          ad.dq.noalias() += ad.P * ad.h;
+          if (w_safe > 0.0) {
+            // _safety_blend_step: rows and demand sw * (ref + demand), damped projector
+            for (Index i = 0; i < rows; ++i)
+              e[i] = std::sqrt(ad.weight[i] / A) * (ref[i] + demand[i]);
+            internal::damped_inverse_apply(Nw, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                           ad.svd_pool, ad.coef, ad.dq_avoid);
+            internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                           ad.svd_pool, ad.coef, ad.PN);
+            ad.PN = ad.eye - ad.PN;
+            internal::safety_task(ad, xdot, o);
+            ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
+          }
+          mode = w_safe > 0.0 ? kSafety : kAvoiding;
+        } else if (w_safe >= 1.0) {
+          internal::safety_step(ad, N, target, xdot, o);
+          ad.dq = ad.dq_safe;
           mode = kSafety;
         } else {
           // ---- null-space avoidance: dq = dq_task + a [N P]^+_lambda (target - ref)
-          ad.P = ad.eye;
-          ad.P.noalias() -= Vr * Vr.transpose();
-          auto ref = ad.ref.head(rows);
-          if (o.nullspace_reference == NullspaceReference::J1) {
-            ref.noalias() = N * ad.dq_task;
-          } else {
-            ad.tmp.head(k) = ad.finv.cwiseProduct(ad.utx);
-            ad.h.noalias() = V * ad.tmp.head(k);
-            ref.noalias() = N * ad.h;
-          }
-          auto M = ad.M.topRows(rows);
           M.noalias() = N * ad.P;
-          auto e = ad.e.head(rows);
           e = target - ref;
           if (a_min < a_max) {
             for (Index i = 0; i < rows; ++i) {
@@ -507,6 +773,11 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
                                                     ad.svd_pool, ad.coef, ad.h);
           ad.dq.noalias() += a_max * (ad.P * ad.h);
           mode = kAvoiding;
+          if (w_safe > 0.0) {
+            internal::safety_step(ad, N, target, xdot, o);
+            ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
+            mode = kSafety;
+          }
         }
       }
     }
@@ -537,6 +808,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kNsSigmaMin] = ns_sigma;
   diag[kHasClosest] = closest != nullptr;
   diag[kNarrowPhase] = ad.n_narrow;
+  diag[kSafetyWeight] = w_safe;
+  diag[kSelfClearance] = self_clear;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

@@ -55,6 +55,9 @@ Options options_from_dict(const nb::dict& d) {
   flag("obstacle_feedforward", o.obstacle_feedforward);
   choice("nullspace_reference", o.nullspace_reference);
   choice("multi", o.multi);
+  choice("priority", o.priority);
+  num("safety_band", o.safety_band);
+  num("feedforward_time_constant", o.feedforward_time_constant);
   num("sigma0", o.sigma0);
   num("c0", o.c0);
   choice("damping_law", o.damping_law);
@@ -117,6 +120,40 @@ class Core {
     ad_ = std::make_unique<AvoidanceData>(am_);
   }
 
+  /// Self-collision: the screen's capsules (joint id, placement in the joint, half length,
+  /// radius) and the checked pairs (capsule indices a < b); set once, replaces any earlier.
+  void set_self_collision(const Eigen::VectorXi& joint_ids, const Eigen::Ref<const RowX9>& rot_in_joint,
+                          const Eigen::Ref<const RowX3>& center_in_joint, const Vec& half_length,
+                          const Vec& radius, const Eigen::VectorXi& pair_a,
+                          const Eigen::VectorXi& pair_b) {
+    const Index C = joint_ids.size(), P = pair_a.size();
+    if (rot_in_joint.rows() != C || center_in_joint.rows() != C || half_length.size() != C ||
+        radius.size() != C || pair_b.size() != P)
+      throw nb::value_error("self-collision arrays must have one row per capsule / pair");
+    std::vector<LinkCapsule> caps;
+    for (Index l = 0; l < C; ++l) {
+      LinkCapsule c;
+      c.joint_id = joint_ids[l];
+      if (c.joint_id < 0 || c.joint_id >= model_.njoints)
+        throw nb::value_error("self-collision capsule joint id out of range");
+      c.rotation_in_joint = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+          rot_in_joint.row(l).data());
+      c.center_in_joint = center_in_joint.row(l).transpose();
+      c.half_length = half_length[l];
+      c.radius = radius[l];
+      c.geometry = std::make_shared<coal::Capsule>(c.radius, 2.0 * c.half_length);
+      caps.push_back(c);
+    }
+    for (Index k = 0; k < P; ++k)
+      if (pair_a[k] < 0 || pair_a[k] >= C || pair_b[k] < 0 || pair_b[k] >= C || pair_a[k] == pair_b[k])
+        throw nb::value_error("self-collision pair index out of range");
+    am_.self_capsules = std::move(caps);
+    am_.self_a.assign(pair_a.data(), pair_a.data() + P);
+    am_.self_b.assign(pair_b.data(), pair_b.data() + P);
+    ad_ = std::make_unique<AvoidanceData>(am_);
+    ad_->reserve(am_, std::max<Index>(1, obs_.size()));
+  }
+
   /// Obstacles: kind 0 sphere (radius), 1 capsule (radius, length), 2 box (size x, y, z).
   void set_obstacles(const Eigen::VectorXi& kinds, const Eigen::Ref<const RowX3>& params,
                      const Eigen::Ref<const RowX9>& rotations, const Vec& bounding_radii) {
@@ -140,27 +177,36 @@ class Core {
     ad_->reserve(am_, K);
   }
 
-  void step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
+  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t) and out
+  /// (vel_out, (3K,)): returns true when the step's state carries filtered velocities.
+  bool step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
             const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+            const Eigen::Ref<const RowX3>& prev_vel, bool has_state, double dt,
+            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
+        vel_out.size() != 3 * obs_.size())
       throw nb::value_error("step: wrong array sizes");
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, prev_vel, has_state, dt,
+                   dq_out, diag);
+    return out_state(vel_out);
   }
 
   /// The step for the public API: 0 after a step, or 1 (wrong sizes), 2 (q not finite),
-  /// 3 (xdot not finite) without one, so Python raises its own validation errors.
+  /// 3 (xdot not finite) without one, so Python raises its own validation errors; 0 + 8 when
+  /// the state carries filtered velocities (in vel_out).
   int step_checked(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
                    const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size())
+        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
+        vel_out.size() != 3 * obs_.size())
       return 1;
     if (!q.allFinite()) return 2;
     if (!xdot.allFinite()) return 3;
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, dq_out, diag);
-    return 0;
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
+                   dq_out, diag);
+    return out_state(vel_out) ? 8 : 0;
   }
 
   /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
@@ -210,7 +256,8 @@ class Core {
                   ivec(rec, "link_index", rows), ivec(rec, "obstacle_index", rows),
                   mat(rec, "point_s", rows), mat(rec, "point_obstacle", rows),
                   vec(rec, "sigma_min", rows), vec(rec, "damping", rows),
-                  vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows)};
+                  vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows),
+                  vec(rec, "self_clearance", rows)};
     if (out.q.cols() != model_.nq || out.dq.cols() != am_.nv)
       throw nb::value_error("run: wrong columns in q or dq");
     const Index n = rows - 1;
@@ -220,6 +267,13 @@ class Core {
                     if (!progress.is_none())
                       progress(n ? static_cast<double>(i) / static_cast<double>(n) : 1.0);
                   });
+  }
+
+  /// The step's filtered obstacle velocities into vel_out (3K,, row by row), if any.
+  bool out_state(Eigen::Ref<Vec> vel_out) const {
+    if (ad_->has_vel_ff)
+      Eigen::Map<RowX3>(vel_out.data(), obs_.size(), 3) = ad_->vel_ff.topRows(obs_.size());
+    return ad_->has_vel_ff;
   }
 
   int nv() const { return am_.nv; }
@@ -250,12 +304,15 @@ NB_MODULE(_ext, m) {
            "model"_a, "data"_a, "ee_frame_id"_a, "task_dim"_a, "joint_ids"_a, "frame_ids"_a,
            "rot_in_joint"_a, "center_in_joint"_a, "half_length"_a, "radius"_a,
            "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
+      .def("set_self_collision", &Core::set_self_collision, "joint_ids"_a, "rot_in_joint"_a,
+           "center_in_joint"_a, "half_length"_a, "radius"_a, "pair_a"_a, "pair_b"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
-      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "dq_out"_a.noconvert(),
-           "diag"_a.noconvert())
+      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
+           "dt"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(), "vel_out"_a.noconvert())
       .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
-           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert())
+           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
+           "vel_out"_a.noconvert())
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);
