@@ -310,7 +310,9 @@ def test_whole_runs_agree(path, variant):
     if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
         # acceleration limits run the Python step on both backends
         assert not _core_runs(o) or robot.nq != robot.nv
-        pytest.skip("these options run the Python step (see test_the_continuous_law_falls_back)")
+        pytest.skip(
+            "max_joint_acceleration runs the Python step (see test_what_the_core_does_not_run)"
+        )
     a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
     b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
     dq = np.abs(a.q - b.q).max(axis=1)
