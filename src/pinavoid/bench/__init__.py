@@ -14,9 +14,9 @@ repetitions. The rules that make the comparisons fair (issue 14):
 - the distance baseline is Pinocchio's one-call C++ brute force
   (``pin.computeDistances`` over every link-obstacle pair).
 
-The compiled core implements the paper's law; the default options (continuous law,
-self-collision rows) run the Python step. Both are measured and labelled ("core law" and
-"default options" rows; ``backend`` says which step ran).
+Two laws are measured and labelled: the paper's law ("core law" rows) and the default
+options (the continuous law with self-collision rows, "default options" rows); both run on
+the compiled core where it implements them (``backend`` says which step ran).
 
 Modules: :mod:`~.timing` (statistics, interleaving), :mod:`~.scenes` (scenes, trajectories),
 :mod:`~.steps` (step cases), :mod:`~.peer_pink`, :mod:`~.peer_mink`, :mod:`~.peer_placo`

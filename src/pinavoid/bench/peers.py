@@ -4,7 +4,7 @@ The panda, a 6-D pose task, one sphere 15-25 mm from link 4; every call of every
 takes the next sample of the same recorded trajectory (:func:`~.scenes.arm_trajectory`).
 Pinavoid runs three ways in the same context: the paper's law on the compiled core (the
 law the core implements), the same law on the Python backend, and the default options
-(continuous law, self-collision rows: the Python step today). ``ratio_to_pinavoid`` is a
+(continuous law, self-collision rows; the core runs them too). ``ratio_to_pinavoid`` is a
 peer's median over the core-law row's, ``ratio_to_pinavoid_default`` over the
 default-options row's. PlaCo needs pin 3.8, which cannot be imported beside the core built
 against pin 4.1: with ``PINAVOID_PLACO_PYTHON`` naming a Python that has ``placo``, it runs

@@ -26,12 +26,12 @@ def targets(r: dict) -> list[dict]:
             if peer in rows:
                 add(f"panda 1 sphere: x {peer} (core law)", rows[peer]["ratio_to_pinavoid"],
                     limit, True)  # fmt: skip
-                add(f"panda 1 sphere: x {peer} (default options, Python step)",
+                add(f"panda 1 sphere: x {peer} (default options)",
                     rows[peer]["ratio_to_pinavoid_default"], limit, True)  # fmt: skip
         if "placo" in rows:
             add("panda 1 sphere: x PlaCo (core law)", rows["placo"]["ratio_to_pinavoid"], 1.5,
                 True, note="PlaCo in its own process (pin 3.8), lockstep")  # fmt: skip
-            add("panda 1 sphere: x PlaCo (default options, Python step)",
+            add("panda 1 sphere: x PlaCo (default options)",
                 rows["placo"]["ratio_to_pinavoid_default"], 1.5, True)  # fmt: skip
         else:
             add("panda 1 sphere: x PlaCo", None, 1.5, True, note=peers["skipped"].get("placo", ""))

@@ -2,9 +2,9 @@
 
 Rows come in pairs that differ in one thing only (the backend, or self-collision on/off),
 timed in one interleaved context, so their ratios are read from one run. The core
-implements the paper's law (``SolverOptions(**PAPER_LAW, self_collision=False)``, the
-"core law" rows); the default options (the continuous law, self-collision rows for the
-panda) run the Python step, and ``solver.backend`` is recorded for every row.
+runs the paper's law (``SolverOptions(**PAPER_LAW, self_collision=False)``, the
+"core law" rows) and the default options (the continuous law, self-collision rows for the
+panda); ``solver.backend`` is recorded for every row.
 """
 
 from __future__ import annotations
