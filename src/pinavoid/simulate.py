@@ -495,9 +495,11 @@ def _run_core(solver, task, q0, x0, R0, obs, rec, report_every, progress) -> Non
         "obstacles": obs,
     }
     mode = np.zeros(n + 1)
-    out = {**rec, "mode": mode}
+    nonfinite = np.zeros(n + 1)
+    out = {**rec, "mode": mode, "nonfinite": nonfinite}
     solver._core.run(q0, inputs, out, report_every, progress)
     rec["mode"][:] = mode.astype(np.int8)
+    rec["nonfinite"][:] = nonfinite == 1.0
     if len(obs):
         rec["obstacle_pos"][:] = pos
 

@@ -127,7 +127,7 @@ enum Diag : int {
   kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
   kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
   kObstacleVelocity = 26, kNarrowPhase = 29, kSafetyWeight = 30, kSelfClearance = 31,
-  kDiagSize = 32
+  kNonfinite = 32, kDiagSize = 33
 };
 enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
 
@@ -785,7 +785,8 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
 
   // ---- joint speed limits by uniform scaling (never a non-finite velocity)
   double scale = 1.0;
-  if (!ad.dq.allFinite()) ad.dq.setZero();
+  const bool nonfinite = !ad.dq.allFinite();  // StepDiagnostics.nonfinite
+  if (nonfinite) ad.dq.setZero();
   if (am.has_velocity_limits) {
     const double ratio = (ad.dq.cwiseAbs().cwiseQuotient(am.velocity_limits)).maxCoeff();
     if (ratio > 1.0) {
@@ -810,6 +811,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kNarrowPhase] = ad.n_narrow;
   diag[kSafetyWeight] = w_safe;
   diag[kSelfClearance] = self_clear;
+  diag[kNonfinite] = nonfinite ? 1.0 : 0.0;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

@@ -257,7 +257,7 @@ class Core {
                   mat(rec, "point_s", rows), mat(rec, "point_obstacle", rows),
                   vec(rec, "sigma_min", rows), vec(rec, "damping", rows),
                   vec(rec, "gain_a", rows), vec(rec, "gain_b", rows), vec(rec, "mode", rows),
-                  vec(rec, "self_clearance", rows)};
+                  vec(rec, "self_clearance", rows), vec(rec, "nonfinite", rows)};
     if (out.q.cols() != model_.nq || out.dq.cols() != am_.nv)
       throw nb::value_error("run: wrong columns in q or dq");
     const Index n = rows - 1;

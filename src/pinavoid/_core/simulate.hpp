@@ -36,7 +36,7 @@ struct RunOutput {
   Eigen::Ref<Vec> clearance;
   Eigen::Ref<Eigen::VectorXi> link_index, obstacle_index;
   Eigen::Ref<RowMat> point_s, point_obstacle;
-  Eigen::Ref<Vec> sigma_min, damping, gain_a, gain_b, mode, self_clearance;
+  Eigen::Ref<Vec> sigma_min, damping, gain_a, gain_b, mode, self_clearance, nonfinite;
 };
 
 namespace internal {
@@ -155,6 +155,7 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
     out.gain_b[i] = diag[kGainB];
     out.mode[i] = diag[kMode];
     out.self_clearance[i] = diag[kSelfClearance];
+    out.nonfinite[i] = diag[kNonfinite];
     if (K) {
       bool have = diag[kHasClosest] == 1.0;
       if (have) {

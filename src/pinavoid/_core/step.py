@@ -290,6 +290,7 @@ class CoreStep:
             v[7],
             v[8],
             self_clearance=v[31],
+            nonfinite=v[32] == 1.0,
             safety_weight=v[30],
             state=SolverState(float(t), dq, obstacle_velocity),
         )
