@@ -60,7 +60,7 @@ def test_interrupt_mid_run_writes_nothing(tmp_path, sig):
     proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
     _wait_for(lambda: out.is_dir() and len(_staged_npz(out)) >= 1, proc)
     proc.send_signal(sig)
-    assert proc.wait(timeout=60) == 130
+    assert proc.wait(timeout=60) == 130, err.read_text()
     stderr = err.read_text()
     assert "Traceback" not in stderr, stderr
     assert "interrupted; no file was written" in stderr, stderr
@@ -78,7 +78,7 @@ def test_interrupt_keeps_what_out_held(tmp_path):
     proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
     _wait_for(lambda: len(_staged_npz(out)) >= 2, proc)
     proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 130
+    assert proc.wait(timeout=60) == 130, err.read_text()
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
@@ -89,7 +89,9 @@ def test_interrupt_before_any_file(tmp_path):
     # the banner is printed once the SIGTERM handler is installed
     _wait_for(lambda: "reproducing" in err.read_text(), proc)
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) == 130
+    # on failure, show what the run printed (a -2 was seen once in CI: an uncaught
+    # KeyboardInterrupt, not reproduced in 85 local tries under load)
+    assert proc.wait(timeout=60) == 130, err.read_text()
     stderr = err.read_text()
     assert "Traceback" not in stderr, stderr
     assert "no file was written" in stderr, stderr
