@@ -341,21 +341,9 @@ class Controller:
             if velocities is not None:
                 raise InvalidInput("obstacle_velocities", "given without obstacle_positions")
             return self.obstacles
-        p = np.array(positions, dtype=float)
-        if p.ndim == 1 and k == 1:
-            p = p[None]
-        if p.shape != (k, 3) or not np.all(np.isfinite(p)):
-            raise InvalidInput(
-                "obstacle_positions", f"expected finite shape ({k}, 3), got {p.shape}"
-            )
+        p = _points("obstacle_positions", positions, k)
         if velocities is not None:
-            v = np.array(velocities, dtype=float)
-            if v.ndim == 1 and k == 1:
-                v = v[None]
-            if v.shape != (k, 3) or not np.all(np.isfinite(v)):
-                raise InvalidInput(
-                    "obstacle_velocities", f"expected finite shape ({k}, 3), got {v.shape}"
-                )
+            v = _points("obstacle_velocities", velocities, k)
         elif self._p_prev is not None and self._t_prev is not None and t > self._t_prev:
             v = (p - self._p_prev) / (t - self._t_prev)
         else:
@@ -437,3 +425,13 @@ class Controller:
         out = dq.copy()
         out[b] = np.clip(dq[b], -lo, up)
         return out
+
+
+def _points(name: str, value, k: int) -> np.ndarray:
+    """``value`` as a finite (k, 3) array [m or m/s]; one point may be given flat for k = 1."""
+    p = np.array(value, dtype=float)
+    if p.ndim == 1 and k == 1:
+        p = p[None]
+    if p.shape != (k, 3) or not np.all(np.isfinite(p)):
+        raise InvalidInput(name, f"expected finite shape ({k}, 3), got {p.shape}")
+    return p

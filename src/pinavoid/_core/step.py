@@ -176,8 +176,10 @@ class CoreStep:
         """Hand the obstacles to the core when they differ from the last call's."""
         if obs is self._obs_set:
             return
-        same = len(obs.obstacles) == len(self._obstacles) and all(
-            a is b for a, b in zip(obs.obstacles, self._obstacles, strict=True)
+        # a copy of the last set shares its obstacle tuple (Controller.sensed): O(1), not O(K)
+        same = obs.obstacles is self._obstacles or (
+            len(obs.obstacles) == len(self._obstacles)
+            and all(a is b for a, b in zip(obs.obstacles, self._obstacles, strict=True))
         )
         if not same or self._obs_set is None:
             # new objects of the same shapes (e.g. rebuilt at new positions on every call):
@@ -188,6 +190,13 @@ class CoreStep:
                 self._shape_key = key
             self._obstacles = obs.obstacles
         self._obs_set = obs
+
+    def _place(self, obs: ObstacleSet, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Hand ``obs`` to the core; their centres and velocities at ``t``, shapes (K, 3)."""
+        self._use(obs)
+        if obs.all_static:
+            return obs.center0, obs.velocity0
+        return obs.positions(t), obs.velocities(t)
 
     def step(
         self,
@@ -202,11 +211,7 @@ class CoreStep:
         ``state`` (the previous step's, or ``None``) passes its time and filtered obstacle
         velocities to the core; the step's own are returned in ``diagnostics.state``.
         """
-        self._use(obs)
-        if obs.all_static:
-            pos, vel = obs.center0, obs.velocity0
-        else:
-            pos, vel = obs.positions(t), obs.velocities(t)
+        pos, vel = self._place(obs, t)
         dq = np.empty(self.nv)
         vel_out = np.empty((len(obs), 3))
         flat = vel_out.reshape(-1)  # a view: the core writes (3K,)
@@ -230,11 +235,7 @@ class CoreStep:
             return None  # a state takes the checked path (its validation)
         if not math.isfinite(t):
             return None
-        self._use(obstacles)
-        if obstacles.all_static:
-            pos, vel = obstacles.center0, obstacles.velocity0
-        else:
-            pos, vel = obstacles.positions(t), obstacles.velocities(t)
+        pos, vel = self._place(obstacles, t)
         dq = np.empty(self.nv)
         vel_out = np.empty((len(obstacles), 3))
         flat = vel_out.reshape(-1)
