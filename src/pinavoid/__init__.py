@@ -30,6 +30,7 @@ from .errors import (
     RunFileError,
     ScenarioError,
     SRDFError,
+    SweepError,
     URDFError,
     ViewerError,
 )
@@ -96,6 +97,7 @@ __all__ = [
     "RunFileError",
     "ScenarioError",
     "SRDFError",
+    "SweepError",
     "URDFError",
     "ViewerError",
     "__version__",

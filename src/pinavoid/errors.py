@@ -115,6 +115,27 @@ class ScenarioError(PinavoidError):
         super().__init__(f"scenario {self.path}{where}: {reason}")
 
 
+class SweepError(ScenarioError):
+    """A sweep spec or a sweep's results folder is not usable.
+
+    The spec's keys are checked as a scenario's are (``key`` is the path inside the spec,
+    e.g. ``"obstacles.speed"``); a results folder written by another spec, an unknown
+    method or robot name (the reason lists the valid ones) are errors of this kind too.
+
+    Attributes:
+        path: the spec file (or the results folder).
+        key: the key path inside the spec (``""`` when it concerns the whole file).
+        reason: what was expected.
+    """
+
+    def __init__(self, path: str, key: str, reason: str):
+        self.path = str(path)
+        self.key = key
+        self.reason = reason
+        where = f" at {key}" if key else ""
+        PinavoidError.__init__(self, f"sweep {self.path}{where}: {reason}")
+
+
 class RunFileError(PinavoidError):
     """A file is not a complete pinavoid run (truncated, foreign or from another version).
 
