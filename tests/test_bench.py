@@ -321,3 +321,43 @@ def test_self_collision_cost_is_measured_on_and_off(quick):
         by_case["panda_pose_1_spheres/default"]["median_us"]
         / by_case["panda_pose_1_spheres/default_noself"]["median_us"]
     )
+
+
+def test_stats_split_the_context_switched_calls():
+    s = bench.stats([1.0, 2.0, 3.0, 100.0], switched=[False, False, False, True])
+    assert s["switched_fraction"] == 0.25
+    assert s["p99_quiet_us"] == pytest.approx(np.percentile([1.0, 2.0, 3.0], 99))
+    assert s["p99_us"] > 90.0  # the raw p99 keeps the switched call
+    assert "p99_quiet_us" not in bench.stats([1.0, 2.0])
+
+
+def test_timer_floor_does_fixed_work_and_is_timed_in_every_context(quick):
+    from pinavoid.bench.timing import timer_floor
+
+    f = timer_floor(1024)
+    assert f(0) == f(7)  # the same work whatever the input index
+    r, _ = quick
+    assert set(r["floor"]) == {"light", "heavy"}
+    for ctx, fl in r["floor"].items():
+        n = [s for s in r["step"] if s["context"] == ctx]
+        assert fl["reps"] == n[0]["reps"]  # timed in the same rounds as the context's cases
+    assert all(s["case"] != "timer floor" for s in r["step"])
+    if r["peers"] is not None:
+        assert r["peers"]["floor"]["reps"] == r["peers"]["rows"][0]["reps"]
+
+
+def test_throughput_times_the_simulation_and_the_whole_run(quick):
+    r, _ = quick
+    tp = r["throughput"]
+    assert tp["steps"] > 0 and tp["runs"] > 0
+    assert tp["simulation_s_median"] > 0 and tp["wall_s_median"] > 0
+    assert len(tp["simulation_s_all"]) == tp["reps"] and len(tp["wall_s_all"]) == tp["reps"]
+    assert tp["simulation_us_per_step"] == pytest.approx(
+        tp["simulation_s_median"] / tp["steps"] * 1e6
+    )
+    if tp["simulation_python_s_median"] is None:  # quick: the Python simulation is skipped
+        assert tp["simulation_ratio"] is None
+    else:
+        assert tp["simulation_ratio"] == pytest.approx(
+            tp["simulation_s_median"] / tp["simulation_python_s_median"]
+        )

@@ -444,3 +444,23 @@ def test_info_prints_the_number_of_pairs_checked(r3):
     n_all = len(sel.pairs) + len(sel.excluded)
     assert f"self-collision {len(sel.pairs)} pairs checked of {n_all}" in proc.stdout
     assert "default off" in proc.stdout
+
+
+def test_default_selection_is_kept_per_robot_and_recomputed_when_the_capsules_change():
+    """The default pair selection is computed once per robot (a sweep builds a solver per
+    run), and recomputed, equal to a fresh computation, once the capsules are replaced."""
+    import dataclasses
+
+    from pinavoid.selfcollision import _select_pairs, select_pairs
+
+    robot = pinavoid.load_robot("panda")
+    first = select_pairs(robot)
+    assert select_pairs(robot) is first  # kept
+    assert SelfCollisionScreen(robot).pairs == first.pairs
+    # fatter capsules: more pairs overlap at q0 and are excluded
+    robot.capsules = tuple(dataclasses.replace(c, radius=3.0 * c.radius) for c in robot.capsules)
+    again = select_pairs(robot)
+    fresh = _select_pairs(robot, "auto", True)
+    assert again.pairs == fresh.pairs
+    assert again.pairs != first.pairs
+    assert again.capsules[0].radius == pytest.approx(3.0 * first.capsules[0].radius)

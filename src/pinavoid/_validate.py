@@ -51,6 +51,8 @@ def finite_float(name: str, value: Any) -> float:
         out = float(value)
     except (TypeError, ValueError) as exc:
         raise InvalidInput(name, f"expected a number, got {value!r}") from exc
+    except OverflowError as exc:  # an int beyond the float range
+        raise InvalidInput(name, "must be finite, got an integer beyond the float range") from exc
     if isinstance(value, bool):
         raise InvalidInput(name, f"expected a number, got {value!r}")
     if not math.isfinite(out):

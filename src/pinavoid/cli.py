@@ -111,6 +111,62 @@ def _cmd_bench(args) -> int:
     return bench_main(args)  # checks --json / --plot targets before running
 
 
+def _cmd_sweep(args) -> int:
+    import json
+
+    from .errors import InvalidInput
+    from .sweep.run import format_rows, format_summary, run_single, run_sweep
+    from .sweep.spec import load_spec, shipped_specs
+
+    path = args.spec
+    if not Path(path).exists() and path in shipped_specs():  # a shipped spec's name: "smoke"
+        path = shipped_specs()[path]
+    spec = load_spec(path)
+    if args.scene is not None:
+        if args.scenes is not None:
+            raise InvalidInput("--scene", "runs one scene; drop --scenes")
+        res = run_single(spec, args.scene, args.out, html=args.html)
+        print(f"{spec.name}: scene {args.scene} ({res.rows[0]['robot'] if res.rows else '-'})")
+        print(format_rows(res.rows))
+        for p in res.html:
+            print(f"wrote {p}")
+        return 0
+    if args.html:
+        raise InvalidInput("--html", "writes the players of one scene: add --scene I")
+    if args.out is None:
+        raise InvalidInput("--out", "required: the sweep's results folder")
+    try:
+        res = run_sweep(
+            spec,
+            args.out,
+            workers=args.workers,
+            engine=args.engine,
+            scheduler=args.scheduler,
+            scenes=args.scenes,
+        )
+    except KeyboardInterrupt:
+        parts = Path(args.out) / "parts"
+        n = len(list(parts.glob("scene_*.parquet"))) if parts.is_dir() else 0
+        print(
+            f"\npinavoid: interrupted; {n} complete scene file(s) in {parts} are kept: "
+            "rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    summary = json.loads(res.summary.read_text(encoding="utf-8"))
+    print(format_summary(summary))
+    rate = f"{res.scenes_per_s:.2f} scenes/s" if res.computed else "nothing to run"
+    print(
+        f"\n{res.scenes} scenes ({res.computed} run, {res.skipped} already complete), "
+        f"{res.failures} failure row(s), {res.wall_time_s:.1f} s, {rate} "
+        f"({res.engine}, {res.workers} worker(s))"
+    )
+    print(f"wrote {res.results}, {res.summary}" + "".join(f", {p}" for p in res.figures))
+    if not res.figures:
+        print("no figures: matplotlib is not installed (pip install 'pinavoid[plot]')")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (also used to document the CLI)."""
     p = argparse.ArgumentParser(prog="pinavoid", description=__doc__.splitlines()[0])
@@ -204,6 +260,37 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--no-peers", action="store_true", help="skip the peers (pink, mink, PlaCo)")
     s.set_defaults(func=_cmd_bench)
+
+    s = sub.add_parser(
+        "sweep",
+        help="run every method on many random scenes (resumable); Parquet, summary.json, figures",
+    )
+    s.add_argument("spec", help="sweep spec .toml file (docs/sweeps.md)")
+    s.add_argument("--out", default=None, metavar="DIR", help="results folder (resumed on rerun)")
+    s.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="worker processes (default 1; 0: one per CPU)",
+    )
+    s.add_argument(
+        "--engine", default="local", metavar="NAME", help="local (process pool, default) or dask"
+    )
+    s.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="a running Dask scheduler, e.g. tcp://host:8786 (with --engine dask)",
+    )
+    s.add_argument("--scenes", type=int, default=None, metavar="N", help="only scenes 0..N-1")
+    s.add_argument(
+        "--scene", type=int, default=None, metavar="I", help="run scene I alone and print its rows"
+    )
+    s.add_argument(
+        "--html", action="store_true", help="with --scene: a Meshcat HTML player per method in DIR"
+    )
+    s.set_defaults(func=_cmd_sweep)
     return p
 
 

@@ -183,6 +183,24 @@ class SelfPairDistance(NamedTuple):
 # ---------------------------------------------------------------------- capsules
 
 
+def _memo(robot: Robot, key: str, make):
+    """``make()`` computed once per robot while what it depends on stays the same.
+
+    The self-collision capsules and the default pair selection depend on the robot's
+    capsules, its reference configuration and its SRDF; they are kept on the robot (a
+    solver or screen built per run, as a sweep does, then costs no capsule fit), and
+    recomputed when any of those is replaced.
+    """
+    stamp = (robot.capsules, np.asarray(robot.q0).tobytes(), getattr(robot, "srdf_path", None))
+    cache = robot.__dict__.setdefault("_selfcollision_memo", {})
+    hit = cache.get(key)
+    if hit is not None and hit[0][0] is stamp[0] and hit[0][1:] == stamp[1:]:
+        return hit[1]
+    value = make()
+    cache[key] = (stamp, value)
+    return value
+
+
 def self_collision_capsules(robot: Robot) -> tuple[LinkCapsule, ...]:
     """The robot's link capsules followed by one capsule per link fixed to the world.
 
@@ -190,8 +208,12 @@ def self_collision_capsules(robot: Robot) -> tuple[LinkCapsule, ...]:
     their capsule is built as :func:`pinavoid.capsules.build_capsules` builds a moving
     link's (the URDF primitive when it is a single cylinder/capsule/sphere, otherwise
     fitted around all of the link's collision geometry), with ``joint_id`` 0 and its
-    placement in the world frame.
+    placement in the world frame. Computed once per robot (see :func:`_memo`).
     """
+    return _memo(robot, "capsules", lambda: _self_collision_capsules(robot))
+
+
+def _self_collision_capsules(robot: Robot) -> tuple[LinkCapsule, ...]:
     by_frame: dict[int, list[int]] = {}
     for gid, geom in enumerate(robot.collision_model.geometryObjects):
         if geom.parentJoint == 0:
@@ -283,6 +305,13 @@ def select_pairs(
     Raises:
         SRDFError: the SRDF file is missing, unreadable or not valid SRDF XML.
     """
+    if isinstance(srdf, str) and srdf == "auto" and exclude_overlapping_at_q0 is True:
+        # the default selection (what every solver uses) is computed once per robot
+        return _memo(robot, "pairs", lambda: _select_pairs(robot, srdf, True))
+    return _select_pairs(robot, srdf, exclude_overlapping_at_q0)
+
+
+def _select_pairs(robot: Robot, srdf, exclude_overlapping_at_q0: bool) -> SelfPairSelection:
     capsules = self_collision_capsules(robot)
     model = robot.model
     path = _resolve_srdf(robot, srdf)

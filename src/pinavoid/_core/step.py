@@ -22,6 +22,40 @@ from . import DIAG_SIZE, Core
 __all__ = ["CoreStep", "unsupported"]
 
 _NO_VELOCITY = np.zeros((0, 3))
+_empty = np.empty
+_isfinite = math.isfinite
+#: ``tuple.__new__(Record, values)`` builds a NamedTuple record without running its Python
+#: ``__new__`` (a frame and argument parsing per record: the records are built on every
+#: step). The values must be every field in order: :func:`_check_fields` guards the layouts.
+_record = tuple.__new__
+_FLOAT_MAX = float(np.finfo(float).max)
+#: The record layouts :meth:`CoreStep.diagnostics` fills positionally.
+_FIELDS = {
+    StepDiagnostics: (
+        "sigma_min", "damping", "gain_a", "gain_b", "mode", "clearance", "closest",
+        "n_active", "scale", "ns_sigma_min", "self_clearance", "nonfinite", "safety_weight",
+        "accel_scale", "state",
+    ),
+    PairDistance: (
+        "distance", "link", "link_index", "joint_id", "obstacle_index", "point_link",
+        "point_link_local", "point_obstacle", "normal", "obstacle_velocity",
+    ),
+    SolverState: ("t", "dq", "obstacle_velocity"),
+    StepResult: ("dq", "diagnostics"),
+}  # fmt: skip
+
+
+def _check_fields() -> None:
+    """Fail at import if a record gained, lost or reordered a field (then update the builder)."""
+    for cls, names in _FIELDS.items():
+        if cls._fields != names:
+            raise ImportError(
+                f"pinavoid._core.step builds {cls.__name__} with fields {names}, "
+                f"but it has {cls._fields}"
+            )
+
+
+_check_fields()
 
 
 #: The options the core implements, and the values of each choice it knows (in its enum
@@ -171,6 +205,16 @@ class CoreStep:
         self._obstacles: tuple = ()
         self._obs_set: ObstacleSet | None = None
         self._shape_key: tuple = ()
+        # per-call lookups done once: the bound C++ methods, the link names
+        self._step_checked = self.core.step_checked
+        self._pair = self.diag[14:29].reshape(5, 3)  # the closest pair's vectors (a view)
+        self._head, self._tail = self.diag[:14], self.diag[30:33]  # the scalars read (views)
+        self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
+        self._links = tuple(c.link for c in caps)
+        # the core writes the step's filtered obstacle velocities here, (K, 3) and its flat
+        # (3K,) view; copied into the step's state only when the step has them
+        self._vel = np.zeros((0, 3))
+        self._vel_flat = self._vel.reshape(-1)
 
     def _use(self, obs: ObstacleSet) -> None:
         """Hand the obstacles to the core when they differ from the last call's."""
@@ -188,14 +232,20 @@ class CoreStep:
             if key != self._shape_key or self._obs_set is None:
                 self.core.set_obstacles(*_obstacle_arrays(obs))
                 self._shape_key = key
+                self._vel = np.zeros((len(obs), 3))
+                self._vel_flat = self._vel.reshape(-1)  # a view: the core writes (3K,)
             self._obstacles = obs.obstacles
         self._obs_set = obs
 
     def _place(self, obs: ObstacleSet, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Hand ``obs`` to the core; their centres and velocities at ``t``, shapes (K, 3)."""
-        self._use(obs)
+        if obs is not self._obs_set:
+            self._use(obs)
         if obs.all_static:
             return obs.center0, obs.velocity0
+        if not obs._scripted:  # ObstacleSet.positions / velocities without their calls
+            self._t[()] = t  # a 0-d float64: cheaper in the product than a Python float
+            return obs.center0 + obs.velocity0 * self._t, obs.velocity0
         return obs.positions(t), obs.velocities(t)
 
     def step(
@@ -212,16 +262,16 @@ class CoreStep:
         velocities to the core; the step's own are returned in ``diagnostics.state``.
         """
         pos, vel = self._place(obs, t)
-        dq = np.empty(self.nv)
-        vel_out = np.empty((len(obs), 3))
-        flat = vel_out.reshape(-1)  # a view: the core writes (3K,)
+        dq = _empty(self.nv)
         if state is None:
             prev, has_state, dt = _NO_VELOCITY, False, 0.0
         else:
             prev = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
             has_state, dt = True, float(t) - float(state.t)
-        filtered = self.core.step(q, xdot, pos, vel, prev, has_state, dt, dq, self.diag, flat)
-        return StepResult(dq, self.diagnostics(t, dq, vel_out if filtered else _NO_VELOCITY))
+        filtered = self.core.step(
+            q, xdot, pos, vel, prev, has_state, dt, dq, self.diag, self._vel_flat
+        )
+        return _record(StepResult, (dq, self.diagnostics(t, dq, 8 if filtered else 0)))
 
     def try_step(self, q, xdot, obstacles, t, state=None) -> StepResult | None:
         """The public step without Python-side validation, or ``None`` to take the checked path.
@@ -231,67 +281,61 @@ class CoreStep:
         and steps only if they hold, so invalid input reaches the Python validation (and
         its errors) unchanged.
         """
-        if state is not None or type(obstacles) is not ObstacleSet or type(t) not in (float, int):
+        if state is not None or type(obstacles) is not ObstacleSet:
             return None  # a state takes the checked path (its validation)
-        if not math.isfinite(t):
-            return None
-        pos, vel = self._place(obstacles, t)
-        dq = np.empty(self.nv)
-        vel_out = np.empty((len(obstacles), 3))
-        flat = vel_out.reshape(-1)
+        tt = type(t)
+        if tt is float:
+            if not _isfinite(t):
+                return None
+        elif tt is not int or not -_FLOAT_MAX < t < _FLOAT_MAX:  # exact int/float comparison
+            return None  # not a number, or an int beyond the float range: the checked path
+        if obstacles is not self._obs_set:
+            self._use(obstacles)
+        if obstacles.all_static:  # _place, inlined (one frame less per call)
+            pos, vel = obstacles.center0, obstacles.velocity0
+        elif not obstacles._scripted:
+            self._t[()] = t  # a 0-d float64: cheaper in the product than a Python float
+            vel = obstacles.velocity0
+            pos = obstacles.center0 + vel * self._t
+        else:
+            pos, vel = obstacles.positions(t), obstacles.velocities(t)
+        dq = _empty(self.nv)
         try:
-            status = self.core.step_checked(q, xdot, pos, vel, dq, self.diag, flat)
+            status = self._step_checked(q, xdot, pos, vel, dq, self.diag, self._vel_flat)
         except TypeError:  # not float64 vectors: let the checked path convert or reject
             return None
         if status & 7:
             return None
-        return StepResult(dq, self.diagnostics(t, dq, vel_out if status else _NO_VELOCITY))
+        return _record(StepResult, (dq, self.diagnostics(t, dq, status)))
 
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))
         self.core.run(np.ascontiguousarray(q0, dtype=float), inputs, rec, report_every, progress)
 
-    def diagnostics(
-        self, t: float, dq: np.ndarray, obstacle_velocity: np.ndarray = _NO_VELOCITY
-    ) -> StepDiagnostics:
+    def diagnostics(self, t: float, dq: np.ndarray, status: int = 0) -> StepDiagnostics:
         """The :class:`StepDiagnostics` of the last step (at ``t``, velocity ``dq``).
 
-        Built from the diagnostics array; ``state`` carries ``t``, ``dq`` and the step's
-        filtered obstacle velocities, shape (K, 3) or (0, 3) when there are none.
+        Built from the diagnostics array; ``state`` carries ``t``, ``dq`` and, when
+        ``status & 8`` (the step filtered obstacle velocities), a copy of them, shape (K, 3),
+        else an empty (0, 3) array. Every record is built with :data:`_record` (no Python
+        ``__new__`` per record); the closest pair's five vectors are views of one copy.
         """
-        d = self.diag
-        v = d.tolist()
+        v = self._head.tolist()  # slots 0-13 (not the pair's vectors, read as arrays)
         closest = None
         if v[9] == 1.0:
             li = int(v[11])
-            c = d[14:29].copy()  # one copy; the records' vectors are views of it
-            closest = PairDistance(
-                v[10],
-                self.capsules[li].link,
-                li,
-                int(v[12]),
-                int(v[13]),
-                c[0:3],
-                c[3:6],
-                c[6:9],
-                c[9:12],
-                c[12:15],
-            )
-        mode = MODES[int(v[4])]
-        return StepDiagnostics(
-            v[0],
-            v[1],
-            v[2],
-            v[3],
-            mode,
-            v[5],
-            closest,
-            int(v[6]),
-            v[7],
-            v[8],
-            self_clearance=v[31],
-            nonfinite=v[32] == 1.0,
-            safety_weight=v[30],
-            state=SolverState(float(t), dq, obstacle_velocity),
-        )
+            c = self._pair.copy()  # one copy; the records' vectors are its rows (views)
+            closest = _record(
+                PairDistance,
+                (v[10], self._links[li], li, int(v[12]), int(v[13]), c[0], c[1], c[2], c[3],
+                 c[4]),
+            )  # fmt: skip
+        vel = self._vel.copy() if status & 8 else _NO_VELOCITY
+        safety_weight, self_clearance, nonfinite = self._tail.tolist()  # slots 30-32
+        return _record(
+            StepDiagnostics,
+            (v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8],
+             self_clearance, nonfinite == 1.0, safety_weight, 1.0,
+             _record(SolverState, (float(t), dq, vel))),
+        )  # fmt: skip

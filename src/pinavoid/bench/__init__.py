@@ -92,13 +92,15 @@ def run(quick: bool = False, peers: bool = True) -> dict:
 
     reps = 300 if quick else 3000
     out: dict[str, Any] = {"machine": machine(), "quick": quick}
-    out["step"] = bench_steps(step_cases((1, 10, 100, 1000)), reps)
+    floors: dict = {}
+    out["step"] = bench_steps(step_cases((1, 10, 100, 1000)), reps, floors)
+    out["floor"] = floors
     out["self_collision_ratio"] = ratio(
         out["step"], "panda_pose_1_spheres/default", "panda_pose_1_spheres/default_noself"
     )
     out["peers"] = bench_peers(reps // 2 if quick else 3000) if peers else None
     out["screen"] = bench_screen(SIZES_QUICK if quick else SIZES_FULL, 200 if quick else 2000)
-    out["throughput"] = bench_throughput(1 if quick else 3)
+    out["throughput"] = bench_throughput(1 if quick else 3, 0 if quick else 1)
     out["targets"] = targets(out)
     return out
 

@@ -23,7 +23,7 @@ from ..robot import load_robot
 from ..solver import AvoidanceSolver, SolverOptions
 from .scenes import arm_trajectory, panda_scene
 from .steps import CORE_LAW, solver_call
-from .timing import interleaved
+from .timing import FLOOR, interleaved, timer_floor
 
 
 def _fastest(candidates: dict[str, Callable[[int], Any]], reps: int = 40) -> tuple[str, dict]:
@@ -145,10 +145,11 @@ def bench_peers(reps: int) -> dict:
                 "dq_finite": bool(all(np.isfinite(placo(k)) for k in range(n))),
             }
     try:
-        st = interleaved(methods, reps, seed=2)
+        st = interleaved({**methods, FLOOR: timer_floor()}, reps, seed=2)
     finally:
         if placo is not None:
             placo.close()
+    floor = st.pop(FLOOR)
     base = st["pinavoid"]["median_us"]
     base_default = st["pinavoid/default"]["median_us"]
     rows = [
@@ -168,4 +169,5 @@ def bench_peers(reps: int) -> dict:
         "samples": n,
         "rows": rows,
         "skipped": skipped,
+        "floor": floor,
     }

@@ -37,20 +37,40 @@ def targets(r: dict) -> list[dict]:
             add("panda 1 sphere: x PlaCo", None, 1.5, True, note=peers["skipped"].get("placo", ""))
         p = rows["pinavoid"]
         add("panda 1 sphere p99 / median (core law, peers context)",
-            p["p99_us"] / p["median_us"], 3.0, False)  # fmt: skip
+            p["p99_us"] / p["median_us"], 3.0, False,
+            note=_tail_note(p, peers.get("floor")))  # fmt: skip
     add("3R: x the Python backend (core law)",
         ratio(step, "3r_paper_obstacle/python", "3r_paper_obstacle/core"), 10.0, True)  # fmt: skip
     for case in ("3r_paper_obstacle/core", "panda_pose_1_spheres/core"):
-        add(f"{case} p99 / median", by[case]["p99_us"] / by[case]["median_us"], 3.0, False)
+        add(f"{case} p99 / median", by[case]["p99_us"] / by[case]["median_us"], 3.0, False,
+            note=_tail_note(by[case], r.get("floor", {}).get(by[case]["context"])))  # fmt: skip
     if "panda_pose_1000_spheres/core" in by:
         add("1000 spheres: core step / Python step (core law)",
             ratio(step, "panda_pose_1000_spheres/core", "panda_pose_1000_spheres/python"),
             0.3, False)  # fmt: skip
+    tp = r.get("throughput") or {}
+    if tp.get("simulation_ratio") is not None:
+        add("reproduction's simulation: core / Python step", tp["simulation_ratio"], 0.1, False,
+            note=f"{tp['simulation_s_median']:.2f} s / {tp['simulation_python_s_median']:.2f} s, "
+            f"{tp['steps']} steps")  # fmt: skip
     for row in r["screen"]:
         n = row["n_obstacles"]
         add(f"screen faster than C++ brute force, {n} obstacles",
             row["speedup"]["screen_vs_brute_cpp_min"], 1.0, True)  # fmt: skip
     return t
+
+
+def _tail_note(row: dict, floor: dict | None) -> str:
+    """What the machine adds to the tail: the timer floor's ratio, the calls the OS switched."""
+    parts = []
+    if floor:
+        parts.append(f"timer floor in the same rounds {floor['p99_us'] / floor['median_us']:.2f}x")
+    if row.get("p99_quiet_us"):
+        parts.append(
+            f"{row['switched_fraction'] * 100:.1f} % of the calls context-switched; p99 of "
+            f"the others {row['p99_quiet_us'] / row['median_us']:.2f}x"
+        )
+    return "; ".join(parts)
 
 
 def format_report(r: dict) -> str:
@@ -73,6 +93,11 @@ def format_report(r: dict) -> str:
             f"{s['case']:<38s} {s['backend']:<7s} {s['context']:<6s} "
             f"{s['avoiding_fraction']:5.2f} {s['median_us']:8.1f} {s['p95_us']:8.1f} "
             f"{s['p99_us']:8.1f} {s['reps']:6d}"
+        )
+    for ctx, fl in (r.get("floor") or {}).items():
+        L.append(
+            f"{'timer floor (crc32 of 64 KiB)':<38s} {'C':<7s} {ctx:<6s} {'-':>5s} "
+            f"{fl['median_us']:8.1f} {fl['p95_us']:8.1f} {fl['p99_us']:8.1f} {fl['reps']:6d}"
         )
     sc = r.get("self_collision_ratio")
     if sc is not None:
@@ -98,6 +123,12 @@ def format_report(r: dict) -> str:
                 f"{x['median_us']:8.1f} {x['p95_us']:8.1f} {x['p99_us']:8.1f} {x['reps']:6d} "
                 f"{x['ratio_to_pinavoid']:6.2f} {x['ratio_to_pinavoid_default']:6.2f} "
                 f"{('-' if md is None else f'{md * 1e3:7.3f}mm'):>9s}"
+            )
+        fl = r["peers"].get("floor")
+        if fl:
+            L.append(
+                f"{'timer floor':<18s} {'crc32':<9s} {fl['median_us']:8.1f} {fl['p95_us']:8.1f} "
+                f"{fl['p99_us']:8.1f} {fl['reps']:6d}"
             )
         for name, why in r["peers"]["skipped"].items():
             L.append(f"  {name}: skipped ({why})")
@@ -125,8 +156,20 @@ def format_report(r: dict) -> str:
         )
     tp = r["throughput"]
     L.append("")
+    L.append(f"4. reproduction: {tp['runs']} runs, {tp['steps']} steps, no figures")
+    py = tp.get("simulation_python_s_median")
     L.append(
-        f"4. reproduction: {tp['runs']} runs, {tp['steps']} steps, no figures: "
+        f"   simulation (simulate() per variant): {tp['simulation_s_median']:.2f} s on the "
+        f"core (median of {tp['reps']}, {tp['simulation_us_per_step']:.1f} µs/step)"
+        + (
+            f", {py:.2f} s on the Python step (median of {tp['python_reps']}): "
+            f"{tp['simulation_ratio']:.3f}x"
+            if py is not None
+            else ""
+        )
+    )
+    L.append(
+        f"   whole run (parsing, robots, simulation, .npz + summary.json writes): "
         f"{tp['wall_s_median']:.2f} s wall (median of {tp['reps']}), {tp['us_per_step']:.1f} µs/step"
     )
     L.append("")

@@ -17,7 +17,7 @@ from ..obstacles import ObstacleSet
 from ..robot import load_robot
 from ..solver import PAPER_LAW, AvoidanceSolver, SolverOptions
 from .scenes import arm_trajectory, panda_scene, planar_trajectory
-from .timing import interleaved
+from .timing import FLOOR, interleaved, timer_floor
 
 #: The law the core implements (the continuous default and self-collision rows run in Python).
 CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
@@ -88,11 +88,12 @@ def solver_call(solver: AvoidanceSolver, traj, obstacles: ObstacleSet):
     return f
 
 
-def bench_steps(cases: list[dict], reps: int) -> list[dict]:
+def bench_steps(cases: list[dict], reps: int, floors: dict | None = None) -> list[dict]:
     """Per-call cost of every case, through ``AvoidanceSolver.step``.
 
     Cases below :data:`HEAVY` obstacles are interleaved together; the heavier ones (both
-    backends) in a second context with fewer repetitions.
+    backends) in a second context with fewer repetitions. Each context also times the
+    :func:`~.timing.timer_floor` in its rounds; its statistics go to ``floors[context]``.
     """
     methods, meta = {}, {}
     for c in cases:
@@ -117,11 +118,18 @@ def bench_steps(cases: list[dict], reps: int) -> list[dict]:
             "dq_finite": bool(all(np.all(np.isfinite(r.dq)) for r in results)),
             "samples": len(results),
         }
+    floors = {} if floors is None else floors
     heavy = [n for n in methods if meta[n]["n_obstacles"] >= HEAVY]
-    out = interleaved({n: f for n, f in methods.items() if n not in heavy}, reps)
+    light = {n: f for n, f in methods.items() if n not in heavy}
+    out = interleaved({**light, FLOOR: timer_floor()}, reps)
+    floors["light"] = out.pop(FLOOR)
     ctx = dict.fromkeys(out, "light")
     if heavy:
-        out.update(interleaved({n: methods[n] for n in heavy}, max(reps // 5, 50), seed=1))
+        hv = interleaved(
+            {**{n: methods[n] for n in heavy}, FLOOR: timer_floor()}, max(reps // 5, 50), seed=1
+        )
+        floors["heavy"] = hv.pop(FLOOR)
+        out.update(hv)
         ctx.update(dict.fromkeys(heavy, "heavy"))
     return [{"case": n, **meta[n], **out[n], "context": ctx[n]} for n in methods]
 

@@ -1,0 +1,366 @@
+"""Where the scenes of a sweep run: in this process, in a local process pool, or on Dask.
+
+An :class:`Engine` maps a top-level (picklable) function over argument tuples and yields
+the results **as they finish**, in any order; the unit of work of a sweep is one scene
+(all its methods), so the results carry their scene index.
+
+* ``local`` (the default): ``workers == 1`` runs in this process (no pool, no pickling);
+  otherwise a :class:`concurrent.futures.ProcessPoolExecutor` with the ``spawn`` start
+  method. Pinocchio and Coal objects are never sent between processes: every worker
+  loads its robots itself (``run_scene`` caches them per process), and ``spawn`` starts
+  each worker from a fresh interpreter, so no C++ state, BLAS/OpenMP thread or lock of
+  the parent is inherited half-initialised (``fork`` after such libraries are loaded can
+  deadlock; ``spawn`` is also the default start method on macOS and Windows). A worker
+  that dies (a segfault, an OOM kill) breaks the pool, which raises instead of hanging.
+  Workers get one BLAS/OpenMP thread each (``OMP_NUM_THREADS=1`` ..., unless set), as
+  Dask's workers do: both engines then run the same numerical environment, and N workers
+  do not each start a thread pool as large as the machine.
+* ``dask``: a :class:`dask.distributed.Client` on a fresh
+  ``LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)``, or on a
+  running scheduler (``scheduler="tcp://host:8786"``, a real cluster). The workers need
+  pinavoid installed and the spec's files at the same paths (docs/sweeps.md).
+* ``ray`` is not provided (the issue makes the second engine optional): asking for it is a
+  :class:`~pinavoid.errors.SweepError` saying so.
+
+Worker processes ignore SIGINT: Ctrl-C reaches the whole process group, and only the
+driver must react (it stops the engine, terminating the workers, and keeps the part files
+already written).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
+
+from ..errors import SweepError
+
+__all__ = [
+    "ENGINES",
+    "DaskEngine",
+    "Engine",
+    "InProcessEngine",
+    "PoolEngine",
+    "check_engine",
+    "get_engine",
+]
+
+_CLI = "arguments"  # the SweepError "path" of a bad engine argument
+
+#: Thread-count variables set to 1 for pool workers (when not set already).
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: Engine names accepted by :func:`get_engine` (``ray`` is named only to refuse it clearly).
+ENGINES = ("local", "dask")
+
+
+class Engine:
+    """The interface every engine implements (also a context manager that closes it).
+
+    Attributes:
+        name: ``"local"`` or ``"dask"``.
+        workers: the number of worker processes (for a ``dask`` scheduler address: the
+            workers connected when the engine started).
+    """
+
+    name = "engine"
+    workers = 1
+
+    def map_unordered(self, fn: Callable, args_list: Iterable[Sequence]) -> Iterator[Any]:
+        """Yield ``fn(*args)`` for every ``args`` in ``args_list``, in completion order.
+
+        An exception raised by ``fn`` is re-raised here (the remaining work is cancelled
+        when the engine is closed).
+        """
+        raise NotImplementedError
+
+    def close(self, abort: bool = False) -> None:
+        """Stop the workers; idempotent.
+
+        Args:
+            abort: the work was interrupted (an error, Ctrl-C): cancel what is queued and
+                stop the workers at once, instead of letting them exit in order.
+        """
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.close(abort=exc_type is not None)
+        return False
+
+
+class InProcessEngine(Engine):
+    """``local`` with one worker: the calls run one by one in this process."""
+
+    name = "local"
+    workers = 1
+
+    def map_unordered(self, fn, args_list):
+        """Call ``fn(*args)`` in turn, here."""
+        for args in args_list:
+            yield fn(*args)
+
+
+def _worker_died(exc: BaseException) -> SweepError:
+    return SweepError(
+        "engine",
+        "",
+        f"a worker process died ({type(exc).__name__}: {' '.join(str(exc).split())[:200]}); "
+        "the finished scenes are kept: rerun the same command to resume",
+    )
+
+
+def _ignore_sigint() -> None:  # worker initialiser (top level: picklable)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore SIGINT in this process while child processes are started (they inherit it)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+class PoolEngine(Engine):
+    """``local`` with ``workers > 1``: a ``spawn`` process pool (see the module docstring).
+
+    Args:
+        workers: number of worker processes (>= 1).
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers
+        # one BLAS/OpenMP thread per worker (as Dask's workers): N workers with a thread pool
+        # each oversubscribe the cores. Set while the pool lives, so that the workers it
+        # spawns inherit it (before they load numpy); a value the user set is kept.
+        self._env = {k: os.environ.get(k) for k in _THREAD_VARS}
+        for k in _THREAD_VARS:
+            os.environ.setdefault(k, "1")
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_ignore_sigint,
+        )
+
+    def map_unordered(self, fn, args_list):
+        """Submit the calls (at most two per worker waiting) and yield them as they finish."""
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        pending = set()
+        todo = iter(args_list)
+        # keep every worker busy with a short queue, so that a Ctrl-C leaves little to cancel
+        limit = 2 * self.workers
+        exhausted = False
+        try:
+            while True:
+                while not exhausted and len(pending) < limit:
+                    try:
+                        args = next(todo)
+                    except StopIteration:
+                        exhausted = True
+                        break
+                    pending.add(self._pool.submit(fn, *args))
+                if not pending:
+                    return
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+        except BrokenProcessPool as exc:  # a worker died: segfault, OOM kill, os._exit
+            raise _worker_died(exc) from exc
+
+    def close(self, abort: bool = False) -> None:
+        """Shut the pool down, letting the workers exit in order.
+
+        With ``abort``: cancel what is queued and terminate the workers (the scenes in
+        flight are lost).
+        """
+        pool, self._pool = getattr(self, "_pool", None), None
+        if pool is None:
+            return
+        for k, v in self._env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        if not abort:
+            pool.shutdown(wait=True)  # the workers exit in order
+            return
+        # Python < 3.14 has no public way to stop running workers: terminate them, so that an
+        # interrupted sweep returns at once instead of finishing the scenes in flight
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            try:
+                p.terminate()
+            except (OSError, AttributeError):
+                pass
+        for p in procs:
+            try:
+                p.join(timeout=5)
+            except (OSError, AttributeError, AssertionError):
+                pass
+
+
+class DaskEngine(Engine):
+    """``dask``: a Dask distributed client on a local cluster or a running scheduler.
+
+    Args:
+        workers: worker processes of the local cluster (ignored with ``scheduler``).
+        scheduler: address of a running Dask scheduler (``tcp://host:8786``); ``None``
+            starts a ``LocalCluster(n_workers=workers, threads_per_worker=1,
+            processes=True)`` that is closed with the engine.
+
+    Raises:
+        SweepError: dask.distributed is not installed, or the scheduler cannot be reached.
+    """
+
+    name = "dask"
+
+    def __init__(self, workers: int, scheduler: str | None = None, timeout: float = 30.0):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError as exc:
+            raise SweepError(
+                _CLI, "--engine", "dask needs dask.distributed: pip install 'dask[distributed]'"
+            ) from exc
+        self._cluster = None
+        self._client = None
+        self.scheduler = scheduler
+        try:
+            if scheduler is None:
+                # the worker processes inherit an ignored SIGINT (a Ctrl-C reaches the whole
+                # process group: only this process must react, then close the cluster)
+                with _sigint_ignored():
+                    self._cluster = LocalCluster(
+                        n_workers=workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=None,
+                        silence_logs=40,  # logging.ERROR: no worker chatter on stderr
+                    )
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(scheduler, timeout=timeout)
+        except OSError as exc:
+            self.close()
+            where = scheduler or "a local cluster"
+            raise SweepError(_CLI, "--scheduler", f"cannot connect to {where}: {exc}") from exc
+        info = self._client.scheduler_info()
+        self.workers = len(info.get("workers", {})) or workers
+        self.address = self._client.scheduler.address
+
+    def map_unordered(self, fn, args_list):
+        """Submit every call to the scheduler and yield the results as they complete."""
+        from dask.distributed import KilledWorker, as_completed
+
+        # pure=False: every call runs (no result cache keyed on the arguments); retries=0
+        # (the default): an exception raised by fn is not retried. A task whose worker
+        # died is re-run by the scheduler elsewhere, up to its allowed-failures (3), then
+        # KilledWorker.
+        futures = [self._client.submit(fn, *args, pure=False) for args in args_list]
+        self._futures = futures  # cancelled by close() when the loop stops early
+        for fut in as_completed(futures):
+            try:
+                result = fut.result()
+            except KilledWorker as exc:
+                raise _worker_died(exc) from exc
+            yield result
+        self._futures = []
+
+    def close(self, abort: bool = False) -> None:
+        """Cancel unfinished work, close the client and the local cluster (if started here)."""
+        import logging
+
+        client, self._client = getattr(self, "_client", None), None
+        cluster, self._cluster = getattr(self, "_cluster", None), None
+        # cancelling mid-transfer makes the local scheduler log errors about the forgotten
+        # tasks: expected here, so not shown
+        log = logging.getLogger("distributed")
+        level = log.level
+        if cluster is not None:
+            log.setLevel(logging.CRITICAL)
+        try:
+            self._close(client, cluster, getattr(self, "_futures", []))
+        finally:
+            log.setLevel(level)
+
+    @staticmethod
+    def _close(client, cluster, futures) -> None:
+        if client is not None:
+            try:
+                if futures:  # queued scenes are dropped at once, also on a remote cluster
+                    client.cancel(futures)
+                client.close()
+            except Exception:  # closing after an error or a signal
+                pass
+        if cluster is not None:
+            try:
+                cluster.close()
+            except Exception:
+                pass
+
+
+def get_engine(name: str, workers: int = 1, scheduler: str | None = None) -> Engine:
+    """The engine ``name`` with ``workers`` worker processes.
+
+    Args:
+        name: ``"local"`` (process pool; one worker runs in this process) or ``"dask"``.
+        workers: number of worker processes, >= 1 (``os.cpu_count()`` when 0).
+        scheduler: a Dask scheduler address (``tcp://host:8786``), ``dask`` only.
+
+    Raises:
+        SweepError: unknown engine (the valid names listed), ``ray`` (not provided), bad
+            ``workers``, a scheduler with ``local``, or dask missing/unreachable.
+    """
+    workers = check_engine(name, workers, scheduler)
+    if name == "local":
+        return InProcessEngine() if workers == 1 else PoolEngine(workers)
+    return DaskEngine(workers, scheduler)
+
+
+def check_engine(name: str, workers: int = 1, scheduler: str | None = None) -> int:
+    """Check :func:`get_engine`'s arguments without starting anything.
+
+    Returns:
+        The worker count (``os.cpu_count()`` for 0).
+
+    Raises:
+        SweepError: as :func:`get_engine` (but for an unreachable scheduler).
+    """
+    if name == "ray":
+        raise SweepError(
+            _CLI,
+            "--engine",
+            "the Ray engine is not provided (the tested distributed engine is Dask): use "
+            "--engine dask, with --scheduler tcp://HOST:8786 for a cluster (docs/sweeps.md)",
+        )
+    if name not in ENGINES:
+        raise SweepError(_CLI, "--engine", f"unknown engine {name!r}; valid: {', '.join(ENGINES)}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
+        raise SweepError(
+            _CLI, "--workers", f"must be an integer >= 1 (0: one per CPU), got {workers!r}"
+        )
+    if workers == 0:
+        workers = os.cpu_count() or 1
+    if name == "local" and scheduler is not None:
+        raise SweepError(
+            _CLI, "--scheduler", f"{scheduler!r} needs --engine dask (local runs a process pool)"
+        )
+    return workers

@@ -1,0 +1,504 @@
+"""Run a sweep: scenes to an engine, each finished scene to its part file, then the table.
+
+:func:`run_sweep` is what ``pinavoid sweep SPEC --out DIR`` does:
+
+1. open ``DIR`` (:class:`~pinavoid.sweep.store.SweepStore`): a new folder gets
+   ``sweep.json``; a folder of the same spec is resumed; another spec's folder is refused;
+2. send every scene that misses a ``(method, grid)`` key to the engine (the keys it has are
+   passed as ``skip``), and write each finished scene's part file as it arrives, from this
+   process (workers need no access to ``DIR``);
+3. once every scene is done: ``results.parquet`` (all rows, sorted), the figures and
+   ``summary.json`` (:func:`pinavoid.sweep.aggregate.summarize`).
+
+Progress goes to stderr (:class:`SweepProgress`). :func:`run_single` runs one scene alone
+(``--scene I``), optionally writing a Meshcat HTML player per method.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from ..errors import SweepError
+
+__all__ = [
+    "SingleSceneResult",
+    "SweepProgress",
+    "SweepResult",
+    "format_rows",
+    "format_summary",
+    "run_single",
+    "run_sweep",
+]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        out_dir: the results folder.
+        results: ``DIR/results.parquet``.
+        summary: ``DIR/summary.json``.
+        figures: the figure files written (empty without matplotlib).
+        scenes: scenes in this sweep (``--scenes`` or the spec's count).
+        computed: scenes run now (the others were complete in ``DIR``).
+        skipped: scenes found complete and not run again.
+        rows: rows in ``results.parquet``.
+        failures: rows with status ``failed`` or solver failures.
+        wall_time_s: wall time of the whole call [s].
+        scenes_per_s: scenes computed per second of wall time (``nan`` when none ran).
+        engine: the engine's name; workers: its worker count.
+    """
+
+    out_dir: Path
+    results: Path
+    summary: Path
+    figures: tuple[Path, ...]
+    scenes: int
+    computed: int
+    skipped: int
+    rows: int
+    failures: int
+    wall_time_s: float
+    scenes_per_s: float
+    engine: str
+    workers: int
+
+
+@dataclass(frozen=True)
+class SingleSceneResult:
+    """What :func:`run_single` did.
+
+    Attributes:
+        rows: the scene's rows, dicts in ``COLUMNS`` order.
+        html: the HTML players written (empty without ``html``).
+    """
+
+    rows: list
+    html: tuple[Path, ...]
+
+
+def _fmt_time(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = round(s)
+    if s >= 3600:
+        return f"{s // 3600}h{s % 3600 // 60:02d}m"
+    if s >= 60:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s}s"
+
+
+class SweepProgress:
+    r"""Progress of a sweep on ``stream``: a bar on a terminal, plain lines in a log.
+
+    Shows scenes done / total (the resumed ones included), failures (rows with status
+    ``failed`` or solver failures), the rate of the scenes computed in this run
+    [scenes/s] and the estimated time left (remaining scenes / rate). On a terminal one
+    line is redrawn in place (``\r``); otherwise a line is printed every 5 % of the scenes
+    or every ``every_s`` seconds, whichever comes first (as :class:`pinavoid.runner.Progress`).
+
+    Args:
+        total: scenes in the sweep.
+        done: scenes already complete (resumed).
+        failures: failure rows among them.
+        stream: where to write (default ``sys.stderr``).
+        tty: force terminal (``True``) or log (``False``) output; default ``stream.isatty()``.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        done: int = 0,
+        failures: int = 0,
+        stream: TextIO | None = None,
+        tty: bool | None = None,
+        width: int = 30,
+        every_s: float = 60.0,
+    ):
+        self.stream = sys.stderr if stream is None else stream
+        if tty is None:
+            isatty = getattr(self.stream, "isatty", None)
+            tty = bool(isatty()) if callable(isatty) else False
+        self.tty = tty
+        self.total = total
+        self.done = done
+        self.computed = 0
+        self.failures = failures
+        self.width = width
+        self.every_s = every_s
+        self._t0 = time.perf_counter()
+        self._last_line = self._t0
+        self._next_step = done + max(1, total // 20)
+        self._drawn = False
+
+    @property
+    def rate(self) -> float:
+        """Scenes computed per second in this run (``nan`` before the first)."""
+        elapsed = time.perf_counter() - self._t0
+        return self.computed / elapsed if self.computed and elapsed > 0 else math.nan
+
+    def line(self) -> str:
+        """The current status line (no newline)."""
+        rate = self.rate
+        left = (self.total - self.done) / rate if rate > 0 else math.nan
+        return (
+            f"scenes {self.done}/{self.total}  failures {self.failures}  "
+            f"{rate:.2f} scenes/s  left {_fmt_time(left)}"
+            if math.isfinite(rate)
+            else f"scenes {self.done}/{self.total}  failures {self.failures}"
+        )
+
+    def update(self, scenes: int = 1, failures: int = 0) -> None:
+        """Count ``scenes`` more scenes computed, with ``failures`` failure rows."""
+        self.done += scenes
+        self.computed += scenes
+        self.failures += failures
+        self.draw()
+
+    def draw(self, force: bool = False) -> None:
+        """Redraw the bar (terminal), or print a line when one is due (log) or ``force``."""
+        now = time.perf_counter()
+        if self.tty:
+            frac = self.done / self.total if self.total else 1.0
+            full = int(frac * self.width)
+            bar = "#" * full + "." * (self.width - full)
+            self.stream.write(f"\r  [{bar}] {self.line()}   ")
+            self.stream.flush()
+            self._drawn = True
+        elif force or self.done >= self._next_step or now - self._last_line >= self.every_s:
+            self._next_step = self.done + max(1, self.total // 20)
+            self._last_line = now
+            self.stream.write(f"  {self.line()}\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        """End the bar's line (terminal only)."""
+        if self.tty and self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False
+
+
+def _is_failure(row: dict) -> bool:
+    return row["status"] != "ok" or int(row["solver_failures"]) > 0
+
+
+def _run_one(job: Callable, spec, index: int, skip: frozenset) -> tuple[int, list]:
+    """What a worker runs: one scene (top level, so that it pickles by reference)."""
+    return index, list(job(spec, index, skip))
+
+
+def _default_job() -> Callable:
+    from .job import run_scene
+
+    return run_scene
+
+
+def _as_spec(spec):
+    if isinstance(spec, (str, os.PathLike)):
+        from .spec import load_spec
+
+        return load_spec(spec)
+    return spec
+
+
+def _speed_range(spec) -> tuple[float, float] | None:
+    """The spec's obstacle speed range [m/s] for the speed bins (``None``: from the rows)."""
+    rng = getattr(getattr(spec, "obstacles", None), "speed", None)  # SweepSpec.obstacles.speed
+    if rng is None:
+        return None
+    lo, hi = (float(v) for v in rng)
+    return (lo, hi)
+
+
+def _scene_count(spec, scenes: int | None) -> int:
+    total = int(spec.scenes)
+    if scenes is None:
+        return total
+    if isinstance(scenes, bool) or not isinstance(scenes, int) or not 1 <= scenes <= total:
+        raise SweepError(
+            getattr(spec, "path", "<spec>"),
+            "--scenes",
+            f"must be 1..{total} (the spec's scenes), got {scenes!r}",
+        )
+    return scenes
+
+
+def run_sweep(
+    spec,
+    out_dir: str | os.PathLike,
+    workers: int = 1,
+    engine: str = "local",
+    scheduler: str | None = None,
+    scenes: int | None = None,
+    progress: bool = True,
+    *,
+    job: Callable | None = None,
+    stream: TextIO | None = None,
+) -> SweepResult:
+    """Run (or resume) a sweep into ``out_dir``.
+
+    Args:
+        spec: a :class:`~pinavoid.sweep.spec.SweepSpec` or the path of a spec file.
+        out_dir: the results folder (created; resumed when it holds this spec's results).
+        workers: worker processes (``local``: 1 runs in this process; ``dask``: the local
+            cluster's size, ignored with ``scheduler``).
+        engine: ``"local"`` or ``"dask"`` (:func:`pinavoid.sweep.engines.get_engine`).
+        scheduler: a running Dask scheduler's address (``tcp://host:8786``).
+        scenes: run only scenes ``0 .. scenes-1`` (default: all of the spec's).
+        progress: show progress on stderr.
+        job: the per-scene function ``job(spec, index, skip) -> list[ResultRow]``
+            (default :func:`pinavoid.sweep.job.run_scene`); a top-level function, so that
+            it reaches the workers by reference.
+        stream: where progress goes (default ``sys.stderr``).
+
+    Returns:
+        A :class:`SweepResult`.
+
+    Raises:
+        SweepError: bad arguments, a folder of another spec, an unusable part file,
+            pyarrow not installed, a worker process died.
+        OutputError: ``out_dir`` or a file in it cannot be written.
+    """
+    from . import store as store_mod
+    from .aggregate import summarize, write_figures
+    from .engines import check_engine, get_engine
+
+    t0 = time.perf_counter()
+    spec = _as_spec(spec)
+    job = _default_job() if job is None else job
+    n = _scene_count(spec, scenes)
+    workers = check_engine(engine, workers, scheduler)  # before anything is written or started
+    import importlib.util
+
+    if importlib.util.find_spec("pyarrow") is None:
+        raise SweepError(
+            "arguments", "--out", "the results are Parquet files: pip install 'pinavoid[sweep]'"
+        )
+    keys = store_mod.expected_keys(spec)
+    store = store_mod.SweepStore(out_dir, spec)
+    with store:
+        todo: list[tuple] = []
+        stored_failures = 0
+        have = set(store.part_indices())
+        for i in range(n):
+            rows = store.read_part(i) if i in have else []
+            done = frozenset((r["method"], r["grid"]) for r in rows) & keys
+            stored_failures += sum(_is_failure(r) for r in rows if (r["method"], r["grid"]) in keys)
+            if done != keys:
+                todo.append((job, spec, i, done))
+        skipped = n - len(todo)
+        bar = None
+        if progress:
+            bar = SweepProgress(n, done=skipped, failures=stored_failures, stream=stream)
+            where = f", scheduler {scheduler}" if scheduler else ""
+            print(
+                f"sweep {spec.name}: {n} scenes x {len(keys)} runs into {store.out} "
+                f"(engine {engine}, {workers} worker(s){where})"
+                + (f"; resuming: {skipped} scenes already complete" if skipped else ""),
+                file=bar.stream,
+            )
+        eng = get_engine(engine, workers, scheduler) if todo else None
+        t_run = time.perf_counter()
+        try:
+            if eng is not None:
+                with eng:
+                    for index, rows in eng.map_unordered(_run_one, todo):
+                        store.write_part(index, rows)
+                        if bar is not None:
+                            bar.update(1, sum(_is_failure(r.values) for r in rows))
+        finally:
+            if bar is not None:
+                bar.close()
+        run_wall = time.perf_counter() - t_run
+        rows = store.collect(range(n), spec.methods)
+        have_keys: dict[int, set] = {}
+        for r in rows:
+            have_keys.setdefault(r["scene"], set()).add((r["method"], r["grid"]))
+        missing = [i for i in range(n) if not keys <= have_keys.get(i, set())]
+        if missing:
+            raise SweepError(
+                str(out_dir),
+                "parts",
+                f"scenes {missing[:10]} miss rows after running; see their status",
+            )
+        results = store.write_results(rows)
+        summary = summarize(
+            rows,
+            grid_points=spec.grid_points(),
+            method_order=spec.methods,
+            speed_range=_speed_range(spec),
+        )
+        figures = tuple(write_figures(summary, store.out / "figures"))
+        computed = len(todo)
+        rate = computed / run_wall if computed and run_wall > 0 else math.nan
+        wall = time.perf_counter() - t0
+        failures = sum(_is_failure(r) for r in rows)
+        summary = {
+            "spec": spec.name,
+            "digest": spec.digest,
+            "tolerance_m": float(spec.tolerance),
+            **summary,
+            "failures": failures,
+            "run": {
+                "engine": eng.name if eng is not None else engine,
+                "workers": eng.workers if eng is not None else workers,
+                "computed": computed,
+                "skipped": skipped,
+                "wall_time_s": wall,
+                "scenes_per_s": rate,
+            },
+            "figures": [str(p.relative_to(store.out)) for p in figures]
+            or "matplotlib is not installed: no figures (pip install 'pinavoid[plot]')",
+        }
+        from .._io import write_bytes
+        from ..trajectory import to_json
+
+        summary_path = write_bytes(
+            store.out / "summary.json", to_json(summary).encode(), root=store.out
+        )
+    return SweepResult(
+        out_dir=store.out,
+        results=results,
+        summary=summary_path,
+        figures=figures,
+        scenes=n,
+        computed=computed,
+        skipped=skipped,
+        rows=len(rows),
+        failures=failures,
+        wall_time_s=wall,
+        scenes_per_s=rate,
+        engine=eng.name if eng is not None else engine,
+        workers=eng.workers if eng is not None else workers,
+    )
+
+
+def _html_name(index: int, method: str, grid: int, n_grid: int) -> str:
+    from .._io import safe_name
+
+    tail = method if grid < 0 or n_grid <= 1 else f"{method}_g{grid}"
+    return safe_name(f"scene_{index:06d}_{tail}.html", "HTML file name")
+
+
+def run_single(
+    spec, index: int, out_dir: str | os.PathLike | None = None, html: bool = False, *, job=None
+) -> SingleSceneResult:
+    """Run scene ``index`` alone (every method), as it runs inside the sweep.
+
+    Args:
+        spec: a spec or its path.
+        index: the scene, ``0 <= index < spec.scenes``.
+        out_dir: where the HTML players go (``html`` only; created when missing).
+        html: write ``scene_<index>_<method>.html`` (Meshcat, self-contained) per method.
+        job: as for :func:`run_sweep` (called with ``keep_trajectory=html``; a row's
+            trajectory is then read from ``row.values["trajectory"]``); default
+            :func:`pinavoid.sweep.job.run_scene_records` (the records keep them).
+
+    Raises:
+        SweepError: bad index, or a method's run kept no trajectory for its player.
+        OutputError: an HTML target cannot be written.
+    """
+    from .._io import check_target, path_under
+
+    spec = _as_spec(spec)
+    total = int(spec.scenes)
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < total:
+        raise SweepError(
+            getattr(spec, "path", "<spec>"), "--scene", f"must be 0..{total - 1}, got {index!r}"
+        )
+    if html and out_dir is None:
+        raise SweepError(getattr(spec, "path", "<spec>"), "--html", "needs --out DIR")
+    n_grid = len(spec.grid_points())
+    if html:
+        check_target(Path(out_dir) / "x.html")  # a writable folder (or one that can be made)
+    if job is None:
+        from .job import run_scene_records
+
+        pairs = run_scene_records(spec, index, frozenset(), keep_trajectory=html)
+    else:
+        pairs = [(r, None) for r in job(spec, index, frozenset(), keep_trajectory=html)]
+    written: list[Path] = []
+    if html:
+        from ..viz import save_html
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        for r, record in pairs:
+            d = r.values
+            traj = record.trajectory if record is not None else d.get("trajectory")
+            if traj is None:
+                if d["status"] != "ok":
+                    continue  # a failed run has nothing to play
+                raise SweepError(str(out), "--html", f"method {d['method']!r} kept no trajectory")
+            path = path_under(out, _html_name(index, d["method"], int(d["grid"]), n_grid))
+            check_target(path, out)
+            written.append(save_html(traj, path))
+    from .types import COLUMNS
+
+    rows = [{k: r.values[k] for k in COLUMNS} for r, _ in pairs]
+    return SingleSceneResult(rows, tuple(written))
+
+
+def _mm(x: float) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x * 1e3:.1f}"
+
+
+def format_rows(rows: Sequence[dict]) -> str:
+    """The table printed by ``--scene I``: one line per method (and grid point)."""
+    head = (
+        f"{'method':<10s} {'grid':>4s} {'success':>7s} {'collided':>8s} {'min clear':>9s} "
+        f"{'min self':>8s} {'max err':>8s} {'max |q̈|':>8s} {'fails':>5s} {'steps':>6s} "
+        f"{'wall':>7s}  status"
+    )
+    units = (
+        f"{'':<10s} {'':>4s} {'':>7s} {'':>8s} {'[mm]':>9s} {'[mm]':>8s} {'[mm]':>8s} "
+        f"{'[rad/s²]':>8s} {'':>5s} {'':>6s} {'[s]':>7s}"
+    )
+    lines = [head, units, "-" * len(head)]
+    for r in rows:
+        acc = r["max_joint_acceleration"]
+        lines.append(
+            f"{r['method']:<10s} {r['grid']:>4d} {'yes' if r['success'] else 'no':>7s} "
+            f"{'yes' if r['collided'] else 'no':>8s} {_mm(r['min_clearance_m']):>9s} "
+            f"{_mm(r['min_self_clearance_m']):>8s} {_mm(r['max_tracking_error_m']):>8s} "
+            f"{acc if not math.isfinite(acc) else round(acc, 1):>8} {r['solver_failures']:>5d} "
+            f"{r['steps']:>6d} {r['wall_time_s']:>7.3f}  {r['status']}"
+            + (f": {r['message']}" if r["message"] else "")
+        )
+    return "\n".join(lines)
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{100 * x:5.1f}"
+
+
+def format_summary(summary: dict) -> str:
+    """The table printed at the end of a sweep.
+
+    Per compared line: runs, the success and collision rates [%] with their 95 % Wilson
+    intervals.
+    """
+    head = f"{'variant':<16s} {'runs':>6s} {'success [%]':>11s} {'95% CI':>13s} {'collided [%]':>12s} {'95% CI':>13s}"
+    lines = [head, "-" * len(head)]
+    for m, entry in summary["methods"].items():
+        groups = [(m, entry)]
+        if len(entry.get("grid", [])) > 1:
+            groups = [(f"{m}@{g['index']}", g) for g in entry["grid"]]
+        for name, s in groups:
+            lo, hi = s["success_ci95"]
+            clo, chi = s["collision_ci95"]
+            lines.append(
+                f"{name:<16s} {s['n']:>6d} {_pct(s['success_rate']):>11s} "
+                f"{_pct(lo) + '-' + _pct(hi).strip():>13s} {_pct(s['collision_rate']):>12s} "
+                f"{_pct(clo) + '-' + _pct(chi).strip():>13s}"
+            )
+    return "\n".join(lines)

@@ -1,0 +1,366 @@
+"""The sweep's peer methods (pink, mink) in the shared closed loop: sweep/peers.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from pinavoid import simulate
+from pinavoid.controller import Controller, Target
+from pinavoid.obstacles import Sphere
+from pinavoid.simulate import Task
+from pinavoid.solver import SolverOptions
+from pinavoid.sweep.types import RunRecord, Scene
+
+PEERS = all(
+    importlib.util.find_spec(m) is not None for m in ("pink", "mink", "mujoco", "qpsolvers")
+)
+pytestmark = pytest.mark.skipif(not PEERS, reason="pink/mink not installed")
+
+if PEERS:
+    from pinavoid.sweep import peers as P
+
+FAR = Sphere([2.0, 2.0, 2.0], 0.05)  # static, out of every detection distance
+
+
+def _scene(robot, task, obstacles=(FAR,), q0=None):
+    q0 = robot.q0 if q0 is None else q0
+    return Scene(0, robot.name, task, np.array(q0), tuple(obstacles), "line", {})
+
+
+def _segment_distance(a, b, p):
+    d = b - a
+    s = np.clip((p - a) @ d / (d @ d), 0.0, 1.0) if d @ d > 0 else 0.0
+    return float(np.linalg.norm(a + s * d - p))
+
+
+def _brute_clearance(robot, q, spheres, t):
+    """Capsule-sphere clearance by brute force (segment-point distances) [m]."""
+    segs = robot.capsule_segments(q)
+    return min(
+        _segment_distance(a, b, o.position(t)) - cap.radius - o.radius
+        for o in spheres
+        for cap, (a, b) in zip(robot.capsules, segs, strict=True)
+    )
+
+
+def _elbow_approach(robot, link, gap, speed):
+    """A sphere (r = 5 cm) at clearance ``gap`` from the arm, aimed along -y at ``link``."""
+    i = [c.link for c in robot.capsules].index(link)
+    a, b = robot.capsule_segments(robot.q0)[i]
+    d = np.array([0.0, 1.0, 0.0])
+    s = robot.capsules[i].radius + 0.05 + gap
+    for _ in range(20):  # the closest capsule may be a neighbour: walk out to the gap
+        c = _brute_clearance(robot, robot.q0, [Sphere(0.5 * (a + b) + s * d, 0.05)], 0.0)
+        s += gap - c
+    return Sphere(0.5 * (a + b) + s * d, 0.05, velocity=-speed * d)
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+def test_commanded_twist_is_controller_command(panda, peer):
+    """Every tick's twist is Controller.command's at the recorded q (feed-forward + K e)."""
+    task = Task(
+        kind="pose", velocity=[0.05, 0.0, -0.05, 0.0, 0.2, 0.0], duration=0.05, dt=1e-3,
+        feedback_gain=7.0,
+    )  # fmt: skip
+    method = P.PinkMethod() if peer == "pink" else P.MinkMethod()
+    rec = method.run(_scene(panda, task), panda, SolverOptions())
+    ctrl = Controller(panda, "pose", dt=task.dt)
+    M0 = panda.frame_placement(panda.q0)
+    for k in range(len(rec.t)):
+        x_ref, R_ref, v_ref = task.reference(rec.t[k], M0.translation, M0.rotation)
+        ref, _, _ = ctrl.command(rec.q[k], Target(x_ref, R_ref, v_ref, task.feedback_gain))
+        # and by hand: v_ref + K (x_ref - x), w_ref + K log3(R_ref R^T)
+        M = panda.frame_placement(rec.q[k])
+        hand = v_ref + task.feedback_gain * np.concatenate(
+            [x_ref - M.translation, pin.log3(R_ref @ M.rotation.T)]
+        )
+        np.testing.assert_allclose(method.last_xdot[k], ref, atol=1e-12)
+        np.testing.assert_allclose(method.last_xdot[k], hand, atol=1e-12)
+    assert np.any(np.abs(method.last_xdot[1:] - task.velocity) > 1e-6)  # feedback acted
+
+
+def test_tick_target_moves_by_the_twist():
+    """The FrameTask target: p + v dt and exp3(w dt) R (pose), the current R (position)."""
+    R = pin.exp3(np.array([0.3, -0.2, 0.1]))
+    M = pin.SE3(R, np.array([0.4, 0.1, 0.5]))
+    xdot = np.array([0.1, -0.2, 0.3, 0.5, 0.0, -1.0])
+    g = P.tick_target(M, xdot, 0.01, pose=True)
+    np.testing.assert_allclose(g.translation, [0.401, 0.098, 0.503], atol=1e-15)
+    # world-axes angular velocity: the orientation error of the target is w dt
+    np.testing.assert_allclose(pin.log3(g.rotation @ R.T), 0.01 * xdot[3:], atol=1e-12)
+    g = P.tick_target(M, xdot[:3], 0.01, pose=False)
+    np.testing.assert_allclose(g.rotation, R, atol=0)
+
+
+def test_pink_barrier_sees_a_moved_obstacle_at_fixed_q(panda):
+    """The q-keyed cache is cleared: same q, moved sphere -> the barrier's new distances."""
+    q = panda.q0.copy()
+    near = _elbow_approach(panda, "panda_link4", 0.07, 0.0)  # beyond d_min
+    start = np.array([near.position(0.0) + [0.0, 0.5, 0.0]])  # 57 cm away
+    be = P._PinkBackend(panda, [near], SolverOptions(), q, True, 1e-3, P.PINK_D_MIN)
+    goal = panda.frame_placement(q)
+    barrier = be.barriers[0]
+
+    def h_min(pos):
+        be.solve(q, goal, pos)
+        return float(np.min(barrier._Barrier__barrier_cache))
+
+    far_h = h_min(start)
+    ref_far = _brute_clearance(panda, q, [Sphere(start[0], 0.05)], 0.0)
+    assert far_h == pytest.approx(ref_far - P.PINK_D_MIN, abs=1e-6)
+    near_pos = np.array([near.position(0.0)])
+    ref_near = _brute_clearance(panda, q, [near], 0.0)
+    assert h_min(near_pos) == pytest.approx(ref_near - P.PINK_D_MIN, abs=1e-6)
+    # the trap it avoids: without clearing, the same q keeps the old (near) distances
+    be.clear_cache = False
+    assert h_min(start) == pytest.approx(ref_near - P.PINK_D_MIN, abs=1e-6)
+
+
+def test_mink_limit_sees_a_moved_obstacle(panda):
+    """Mink's geoms follow the sphere: a row appears within d1, with mink's bound."""
+    q = panda.q0.copy()
+    near = _elbow_approach(panda, "panda_link4", 0.02, 0.0)
+    be = P._MinkBackend(panda, [near], SolverOptions(), q, True, 1e-3)
+    goal = panda.frame_placement(q)
+    cal = be.limits[-1]
+
+    def rows(pos):
+        be.solve(q, goal, pos)
+        return cal.compute_qp_inequalities(be.configuration, 1e-3).h
+
+    assert np.all(np.isinf(rows(np.array([near.position(0.0) + [0.0, 0.5, 0.0]]))))
+    h = rows(np.array([near.position(0.0)]))
+    assert np.isfinite(h).sum() >= 1
+    # mink's bound: gain (d - d_min) / dt, d the capsule-sphere distance (0.02 m here)
+    assert np.min(h) == pytest.approx(cal.gain * 0.02 / 1e-3, rel=1e-6)
+
+
+def test_pink_resting_arm_reacts_to_an_approaching_sphere(panda):
+    """Holding its pose, pink's barrier moves the arm away before contact (cache cleared)."""
+    sphere = _elbow_approach(panda, "panda_link4", 0.07, 0.2)  # arm hit at t ~ 0.35 s
+    task = Task(kind="pose", duration=0.45, dt=1e-3, feedback_gain=5.0)
+    rec = P.PinkMethod().run(_scene(panda, task, [sphere]), panda, SolverOptions())
+    assert rec.solver_failures == 0
+    assert np.max(np.abs(rec.dq)) > 0.01  # it moved
+    assert rec.clearance.min() > 0.0  # still apart when the arm alone would be hit
+    assert _brute_clearance(panda, panda.q0, [sphere], task.duration) < 0.0
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+@pytest.mark.parametrize(
+    "kind,velocity",
+    [("position", [0.1, 0.0, -0.05]), ("pose", [0.0, 0.1, 0.0, 0.0, 0.0, 0.3])],
+)
+def test_far_static_obstacle_tracks_the_line(panda, peer, kind, velocity):
+    """No obstacle in range: the peer follows the reference (the target's construction)."""
+    task = Task(kind=kind, velocity=velocity, duration=0.2, dt=1e-3, feedback_gain=5.0)
+    method = P.PinkMethod() if peer == "pink" else P.MinkMethod()
+    rec = method.run(_scene(panda, task), panda, SolverOptions())
+    err = np.linalg.norm(rec.ee - rec.ee_ref, axis=1)
+    travelled = np.linalg.norm(rec.ee_ref[-1] - rec.ee_ref[0])
+    assert travelled > 0.015
+    assert rec.solver_failures == 0
+    assert err.max() < 0.005  # mink's posture cost (1e-2) costs it ~2 mm here
+    if kind == "pose":
+        assert rec.orientation_error.max() < 0.005  # [rad]; the reference turned 0.06 rad
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+def test_solver_failures_are_counted_not_raised(panda, peer, monkeypatch):
+    """An exception or a non-finite velocity: one failure, zero velocity, the loop goes on."""
+    backend = P._PinkBackend if peer == "pink" else P._MinkBackend
+    real = backend.solve
+    calls = []
+
+    def flaky(self, q, goal, positions):
+        calls.append(1)
+        k = len(calls) - 1
+        if k % 3 == 1:
+            raise RuntimeError("QP infeasible")
+        if k % 3 == 2:
+            return np.full(len(q), np.nan)
+        return real(self, q, goal, positions)
+
+    monkeypatch.setattr(backend, "solve", flaky)
+    task = Task(kind="position", velocity=[0.1, 0.0, 0.0], duration=0.02, dt=1e-3)
+    method = P.PinkMethod() if peer == "pink" else P.MinkMethod()
+    rec = method.run(_scene(panda, task), panda, SolverOptions())
+    n = len(rec.t)
+    assert rec.solver_failures == sum(1 for k in range(n) if k % 3) == 14
+    assert np.all(rec.dq[[k for k in range(n) if k % 3]] == 0.0)
+    assert np.all(np.abs(rec.dq[0::3]).max(axis=1) > 0.0)
+    assert rec.status == "ok" and np.all(np.isfinite(rec.q))
+
+
+def test_pink_infeasible_qp_is_a_failure(panda):
+    """A sphere deep inside the elbow: pink's QP has no solution; counted, not raised."""
+    i = [c.link for c in panda.capsules].index("panda_link4")
+    a, b = panda.capsule_segments(panda.q0)[i]
+    inside = Sphere(0.5 * (a + b), 0.05)
+    task = Task(kind="pose", duration=0.01, dt=1e-3)
+    rec = P.PinkMethod().run(_scene(panda, task, [inside]), panda, SolverOptions())
+    assert rec.solver_failures > 0
+    assert rec.clearance.max() < 0.0
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+def test_velocity_limits_scale_like_pinavoid(panda, peer, monkeypatch):
+    """A too fast peer velocity is scaled uniformly to the limit (direction kept)."""
+    backend = P._PinkBackend if peer == "pink" else P._MinkBackend
+    big = np.array([4.0, -2.0, 1.0, 0.5, 0.0, 0.0, 0.0])
+    monkeypatch.setattr(backend, "solve", lambda self, q, goal, pos: big.copy())
+    task = Task(kind="position", duration=0.005, dt=1e-3)
+    method = P.PinkMethod() if peer == "pink" else P.MinkMethod()
+    rec = method.run(_scene(panda, task), panda, SolverOptions(max_joint_speed=0.5))
+    np.testing.assert_allclose(rec.dq, np.tile(big * 0.5 / 4.0, (len(rec.t), 1)), atol=1e-12)
+    rec = method.run(_scene(panda, task), panda, SolverOptions())  # URDF limit of joint 1
+    np.testing.assert_allclose(rec.dq[0], big * 2.175 / 4.0, atol=1e-12)
+
+
+def test_acceleration_limits_bound_the_peer_velocity_change(panda, monkeypatch):
+    """With max_joint_acceleration, |dq_k - dq_{k-1}| <= a dt as the Controller enforces."""
+    big = np.array([2.0, -1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
+    flip = iter(range(10**6))
+    monkeypatch.setattr(
+        P._MinkBackend, "solve", lambda self, q, goal, pos: big * (-1.0) ** next(flip)
+    )
+    task = Task(kind="position", duration=0.02, dt=1e-3)
+    opts = SolverOptions(max_joint_acceleration=50.0)
+    rec = P.MinkMethod().run(_scene(panda, task), panda, opts)
+    step = np.abs(np.diff(rec.dq[:-1], axis=0))
+    assert step.max() <= 50.0 * 1e-3 + 1e-12
+    assert step.max() > 0.9 * 50.0 * 1e-3  # the limit is what binds
+    np.testing.assert_allclose(rec.dq[0], big, atol=1e-12)  # no history on the first tick
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+def test_record_matches_simulate_shapes(panda, peer):
+    """Same task: the samples, reference and first measurement of pinavoid.simulate."""
+    sphere = _elbow_approach(panda, "panda_link4", 0.1, 0.3)
+    task = Task(kind="pose", velocity=[0.0, 0.0, 0.05, 0, 0, 0], duration=0.0305, dt=1e-3)
+    rec = (P.PinkMethod() if peer == "pink" else P.MinkMethod()).run(
+        _scene(panda, task, [sphere]), panda, SolverOptions()
+    )
+    traj = simulate(panda, task, panda.q0, [sphere], SolverOptions())
+    assert isinstance(rec, RunRecord) and len(rec.t) == len(traj.t) == task.steps + 1 == 31
+    s = traj.series
+    for key in ("t", "q", "dq", "ee", "ee_ref", "clearance", "self_clearance"):
+        assert getattr(rec, key).shape == s[key].shape, key
+    assert rec.orientation_error.shape == s["orientation_error"].shape
+    np.testing.assert_allclose(rec.t, s["t"], atol=0)
+    np.testing.assert_allclose(rec.ee_ref, s["ee_ref"], atol=1e-12)
+    assert rec.clearance[0] == pytest.approx(s["clearance"][0], abs=1e-9)
+    assert rec.self_clearance[0] == pytest.approx(s["self_clearance"][0], abs=1e-9)
+    for k in (0, 15, 30):
+        ref = _brute_clearance(panda, rec.q[k], [sphere], rec.t[k])
+        assert rec.clearance[k] == pytest.approx(ref, abs=1e-9)
+    assert rec.wall_time_s > 0.0 and rec.solver_failures == 0
+
+
+def _spheres(robot, k, rng):
+    """``k`` spheres (r = 4 cm) 8-20 cm from the arm at q0, coming closer at 0.3 m/s."""
+    segs = robot.capsule_segments(robot.q0)
+    out = []
+    while len(out) < k:
+        i = int(rng.integers(len(robot.capsules)))
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        start = segs[i].mean(axis=0) + d * rng.uniform(0.15, 0.35)
+        if 0.08 < _brute_clearance(robot, robot.q0, [Sphere(start, 0.04)], 0.0) < 0.2:
+            out.append(Sphere(start, 0.04, velocity=-0.3 * d))
+    return out
+
+
+@pytest.mark.parametrize("arm", ["panda", "xarm7"])
+def test_multi_sphere_scenes(arm, request):
+    """Five moving spheres on panda and xarm7: every pair in pink's barrier and mink's limit."""
+    robot = request.getfixturevalue(arm)
+    spheres = _spheres(robot, 5, np.random.default_rng(3))
+    task = Task(kind="position", velocity=[0.05, 0.0, 0.0], duration=0.03, dt=1e-3)
+    scene = _scene(robot, task, spheres)
+    L, K = len(robot.capsules), len(spheres)
+    for method in (P.PinkMethod(), P.MinkMethod()):
+        rec = method.run(scene, robot, SolverOptions())
+        assert rec.q.shape == (31, robot.nq) and rec.solver_failures == 0
+        assert np.all(np.isfinite(rec.dq)) and np.all(np.isfinite(rec.clearance))
+        for k in (0, 30):
+            ref = _brute_clearance(robot, rec.q[k], spheres, rec.t[k])
+            assert rec.clearance[k] == pytest.approx(ref, abs=1e-9)
+    be = P._PinkBackend(robot, spheres, SolverOptions(), robot.q0, False, 1e-3, P.PINK_D_MIN)
+    assert len(be.collision_model.collisionPairs) == be.barriers[0].dim == L * K
+    mb = P._MinkBackend(robot, spheres, SolverOptions(d1=0.04), robot.q0, False, 1e-3)
+    cal = mb.limits[-1]
+    assert cal.collision_detection_distance == 0.04
+    assert cal.minimum_distance_from_collisions == 0.0
+    # mink drops (world geom, first link) pairs: parent and child bodies
+    first = sum(1 for c in robot.capsules if c.joint_id == 1)
+    assert len(cal.geom_id_pairs) == (L - first) * K
+
+
+@pytest.mark.parametrize("arm", ["panda", "xarm7"])
+def test_mjcf_has_pinavoid_kinematics_and_capsules(arm, request):
+    """MuJoCo on robot_mjcf: the same end-effector pose and capsule-sphere distances."""
+    import mujoco
+
+    robot = request.getfixturevalue(arm)
+    spheres = _spheres(robot, 3, np.random.default_rng(5))
+    m = mujoco.MjModel.from_xml_string(P.robot_mjcf(robot, spheres))
+    d = mujoco.MjData(m)
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
+    rng = np.random.default_rng(0)
+    lo, hi = robot.position_limits
+    for _ in range(3):
+        q = rng.uniform(lo, hi)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        M = robot.frame_placement(q)
+        np.testing.assert_allclose(d.site_xpos[site], M.translation, atol=1e-9)
+        np.testing.assert_allclose(d.site_xmat[site].reshape(3, 3), M.rotation, atol=1e-9)
+        segs = robot.capsule_segments(q)
+        for i, cap in enumerate(robot.capsules):
+            g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"cap{i}")
+            for k, s in enumerate(spheres):
+                o = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k}")
+                ref = _segment_distance(*segs[i], s.position(0.0)) - cap.radius - s.radius
+                assert mujoco.mj_geomDistance(m, d, g, o, 10.0, None) == pytest.approx(
+                    ref, abs=1e-6
+                )
+
+
+def test_trajectory_plays(panda, tmp_path):
+    """keep_trajectory: a Trajectory that summarize, save/load and save_html accept."""
+    from pinavoid.trajectory import Trajectory
+    from pinavoid.viz import save_html
+
+    sphere = _elbow_approach(panda, "panda_link4", 0.1, 0.3)
+    task = Task(kind="position", duration=0.01, dt=1e-3)
+    rec = P.MinkMethod().run(_scene(panda, task, [sphere]), panda, SolverOptions(), True)
+    traj = rec.trajectory
+    assert traj.meta["method"] == "mink" and len(traj.t) == 11
+    assert traj.meta["summary"]["min_clearance_m"] == pytest.approx(rec.clearance.min())
+    back = Trajectory.load(traj.save(tmp_path / "run.npz"))
+    np.testing.assert_array_equal(back.q, rec.q)
+    assert save_html(back, tmp_path / "run.html", robot=panda).stat().st_size > 1000
+    assert math.isnan(traj.series["sigma_min"][0])
+
+
+@pytest.mark.parametrize("peer", ["pink", "mink"])
+def test_bad_scenes_raise_pinavoid_errors(panda, peer):
+    """q0 outside the limits (as simulate), a planar task: PinavoidError subclasses."""
+    from pinavoid.errors import ConfigurationError, InvalidInput
+
+    method = P.PinkMethod() if peer == "pink" else P.MinkMethod()
+    q = panda.q0.copy()
+    q[3] = 0.5  # panda_joint4 in [-3.07, -0.07]
+    task = Task(kind="position", duration=0.01, dt=1e-3)
+    with pytest.raises(ConfigurationError, match="panda_joint4"):
+        method.run(_scene(panda, task, q0=q), panda, SolverOptions())
+    with pytest.raises(InvalidInput, match="'position' and 'pose'"):
+        method.run(
+            _scene(panda, Task(kind="planar", duration=0.01, dt=1e-3)), panda, SolverOptions()
+        )
