@@ -153,6 +153,49 @@ def test_limit_acceleration_keeps_the_avoidance_part_first(rng):
     np.testing.assert_allclose(out, [0.1, 0.05])
 
 
+def test_limit_acceleration_ignores_a_round_off_task_residual_on_the_saturated_joint():
+    """A row that moves only joint 0 puts e_0 in the rows' span: u_t[0] is 0 up to round-off.
+
+    The avoidance part saturates joint 0; the exact rule would set s_t = 0 on a +1-ulp
+    residual u_t[0] of the same sign and leave s_t free when it is exactly 0.
+    """
+    u = np.array([1.0, 0.03, -0.05])
+    delta = np.full(3, 0.1)
+    exact = np.array([[1.0, 0.0, 0.0], [0.0, 0.5, 0.5], [0.0, 0.5, 0.5]])
+    ref, s_a, s_t = limit_acceleration(u, np.zeros(3), delta, exact)
+    assert s_a == pytest.approx(0.1) and s_t == 1.0  # u_t = (0, -0.04, 0.04) fits
+    for eps in (-(2.0**-53), 2.0**-52, 3 * 2.0**-52):  # u_t[0] = +-1e-16 * u[0]
+        keep = exact.copy()
+        keep[0, 0] = 1.0 - eps
+        out, _, s = limit_acceleration(u, np.zeros(3), delta, keep)
+        np.testing.assert_allclose(out, ref, rtol=0, atol=1e-14)
+        assert s == pytest.approx(1.0, abs=1e-12)
+        assert np.all(np.abs(out) <= delta * (1 + 1e-12))
+    # the exact rule (no slack) flips the task scale on the residual
+    keep = exact.copy()
+    keep[0, 0] = 1.0 - 2.0**-52
+    assert limit_acceleration(u, np.zeros(3), delta, keep, slack=0.0)[2] == 0.0
+
+
+def test_limit_acceleration_is_insensitive_to_round_off_in_the_projector(rng):
+    """Rows that span e_j (a pair on the first link): the projector from an SVD, perturbed."""
+    n, worst = 7, 0.0
+    for _ in range(300):
+        j = int(rng.integers(n))
+        N = np.vstack([np.eye(n)[j] * rng.uniform(0.5, 2.0), rng.normal(size=(2, n))])
+        Pi = damped_row_projector(N, 0.02, 0.02)
+        prev = rng.normal(size=n) * 0.1
+        delta = rng.uniform(0.01, 0.05, n)
+        dq = prev + rng.normal(size=n) * rng.uniform(0.05, 1.0)
+        out, _, _ = limit_acceleration(dq, prev, delta, Pi)
+        Pi2 = Pi + rng.normal(size=(n, n)) * 1e-16
+        out2, _, _ = limit_acceleration(dq, prev, delta, (Pi2 + Pi2.T) / 2)
+        worst = max(worst, float(np.abs(out2 - out).max()))
+        eps = 1e-12 * (np.abs(dq - prev).max() + delta)  # the slack (and round-off: 2 eps)
+        assert np.all(np.abs(out - prev) <= delta + 2 * eps)
+    assert worst <= 1e-12
+
+
 # ----------------------------------------------------------------- continuity of the step
 
 

@@ -63,6 +63,7 @@ from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 
 __all__ = [
+    "ACCELERATION_SLACK",
     "BACKENDS",
     "METHODS",
     "MODES",
@@ -565,29 +566,50 @@ def damped_row_projector(M: np.ndarray, sigma0: float, c0: float, law: str = "qu
     return (Vt.T * f) @ Vt
 
 
+#: Relative slack :math:`\rho` of :func:`limit_acceleration`'s task scale: a joint's bound is
+#: met within :math:`\varepsilon_j = \rho\,(\|u\|_\infty + \delta_j)`, far above the
+#: round-off of :math:`u_t = u - \Pi u` (~1e-16 of :math:`\|u\|`) and far below any
+#: physical tolerance.
+ACCELERATION_SLACK = 1e-12
+
+
 def limit_acceleration(
     dq: np.ndarray,
     dq_prev: np.ndarray,
     max_delta: np.ndarray,
     keep: np.ndarray | None = None,
+    slack: float = ACCELERATION_SLACK,
 ) -> tuple[np.ndarray, float, float]:
     r"""Bound the change of joint velocity per step, keeping the avoidance part first.
 
     The desired change :math:`u = \dot q - \dot q_{prev}` is split into
     :math:`u_a = \Pi u` (the part that changes the avoidance rows' speeds; :math:`\Pi`
     their damped row projector, :func:`damped_row_projector`) and :math:`u_t = u - u_a`
-    (which leaves those speeds unchanged). The result is
+    (which leaves those speeds unchanged). If :math:`|u| \le \delta` (component-wise,
+    :math:`\delta = \ddot q_{max}\Delta t`) the velocity is returned unchanged; else
 
     .. math::
 
         \dot q_{prev} + s_a u_a + s_t u_t, \qquad
         s_a = \max\{s \in [0,1] : |s\,u_a| \le \delta\},\quad
-        s_t = \max\{s \in [0,1] : |s_a u_a + s\,u_t| \le \delta\},
+        s_t = \max\{s \in [0,1] : |s_a u_a + s\,u_t| \le \delta + \varepsilon\},
 
-    (component-wise, :math:`\delta = \ddot q_{max}\Delta t`): tracking gives way before
+    with the slack :math:`\varepsilon_j = \rho\,(\|u\|_\infty + \delta_j)`
+    (``slack`` :math:`= \rho`, :data:`ACCELERATION_SLACK`). Tracking gives way before
     clearance, and the avoidance change is scaled only when it alone exceeds the limits.
-    Both factors are continuous in the inputs and the result keeps the direction of each
-    part.
+
+    Why the slack: where :math:`s_a` saturates joint :math:`j`
+    (:math:`|s_a u_{a,j}| = \delta_j`), the exact rule gives :math:`s_t = 0` for any
+    :math:`u_{t,j}` of the same sign, however small, and leaves :math:`s_t` free when
+    :math:`u_{t,j} = 0`. When the rows' span contains :math:`e_j` (a row that moves only
+    joint :math:`j`, e.g. a pair on the first link) :math:`u_{t,j}` is 0 in exact arithmetic
+    and a ~1e-16 residual of either sign in floating point, so :math:`s_t` would flip
+    between 0 and 1 on round-off. With the slack, joint :math:`j` limits :math:`s_t` to
+    :math:`(\operatorname{sign}(u_{t,j})(\delta_j + \varepsilon_j) - s_a u_{a,j}) / u_{t,j}
+    \ge \varepsilon_j / |u_{t,j}|`: a residual :math:`|u_{t,j}| \le \varepsilon_j` does
+    not limit at all, and :math:`s_t` is continuous in :math:`u_t` (Lipschitz
+    :math:`\le 1/\varepsilon_j` there), at the price of a change that may exceed
+    :math:`\delta_j` by :math:`\varepsilon_j` at most.
 
     Args:
         dq: desired joint velocity, shape (nv,) [rad/s].
@@ -595,9 +617,11 @@ def limit_acceleration(
         max_delta: :math:`\delta` > 0, shape (nv,) [rad/s].
         keep: :math:`\Pi`, shape (nv, nv), or ``None`` (no avoidance rows: one uniform
             scale of the whole change).
+        slack: :math:`\rho` >= 0 (0: the exact rule, which flips on round-off).
 
     Returns:
-        ``(dq_limited, s_a, s_t)``.
+        ``(dq_limited, s_a, s_t)``: :math:`|\dot q_{limited} - \dot q_{prev}| \le
+        \delta + \varepsilon`.
     """
     u = dq - dq_prev
     if np.all(np.abs(u) <= max_delta):
@@ -607,9 +631,10 @@ def limit_acceleration(
     big = np.abs(u_a) > 0.0
     s_a = min(1.0, float(np.min(max_delta[big] / np.abs(u_a[big])))) if big.any() else 1.0
     base = s_a * u_a
+    limit = max_delta + slack * (float(np.max(np.abs(u))) + max_delta)  # delta + epsilon
     s_t = 1.0
     for j in np.flatnonzero(u_t).tolist():
-        bound = (max_delta[j] - base[j]) if u_t[j] > 0 else (-max_delta[j] - base[j])
+        bound = (limit[j] - base[j]) if u_t[j] > 0 else (-limit[j] - base[j])
         s_t = min(s_t, max(bound / u_t[j], 0.0))
     return dq_prev + base + s_t * u_t, s_a, s_t
 
