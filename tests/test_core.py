@@ -55,8 +55,7 @@ def _scenario_options() -> dict[str, SolverOptions]:
 
 
 #: The paper's law (step gains, closest pair, hard safety switch, unfiltered feed-forward),
-#: with every option of it; acceleration limits run the Python step (see
-#: ``pinavoid._core.step.unsupported``).
+#: with every option of it.
 CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
 #: The continuous default law (multi="blend", priority="blend", the feed-forward filter).
 BLEND_LAW = SolverOptions(self_collision=False)
@@ -99,6 +98,13 @@ BLEND_VARIATIONS = {
     "blend_safety_switch": {"safety_distance": 0.015, "priority": "switch"},
     "blend_no_filter": {"feedforward_time_constant": 0.0},
     "blend_joint_limits": {"joint_limit_margin": 0.4, "safety_distance": 0.005},
+    # acceleration limits (random per joint in _assert_same), with and without speed limits
+    "blend_accel": {"max_joint_acceleration": 5.0},
+    "blend_accel_speed": {"max_joint_acceleration": 5.0, "max_joint_speed": 0.4},
+    "blend_accel_safety": {"max_joint_acceleration": 5.0, "safety_distance": 0.015},
+    "paper_accel": {**PAPER_LAW, "max_joint_acceleration": 5.0, "multi": "all"},
+    "paper_accel_safety": {**PAPER_LAW, "max_joint_acceleration": 5.0, "safety_distance": 0.01},
+    "dls_accel": {"method": "dls", "max_joint_acceleration": 5.0},
 }
 # self-collision rows (on where the robot has an SRDF or > 3 moving links), with a wide d1 so
 # that random configurations bring self pairs within range
@@ -178,6 +184,10 @@ def _assert_same_state(a, b):
 
 
 def _assert_same(robot, task, options, rng, n_states=25):
+    if options.max_joint_acceleration is not None:
+        # random per-joint limits [rad/s^2]: from far below to above the velocity changes
+        acc = np.exp(rng.uniform(np.log(0.5), np.log(50.0), robot.nv))
+        options = options.replace(max_joint_acceleration=tuple(acc.tolist()))
     if options.self_collision and not AvoidanceSolver(robot, task, options).self_collision:
         options = options.replace(self_collision=None)  # no pairs on this robot (the 3R)
     py = AvoidanceSolver(robot, task, options, backend="python")
@@ -204,7 +214,10 @@ def _assert_same(robot, task, options, rng, n_states=25):
             # and the filter's memory differs from the sensed velocity (an obstacle that
             # changed speed): the filter moves it dt / (tau + dt) of the way
             ov = p0.obstacle_velocity + rng.normal(size=np.shape(p0.obstacle_velocity)) * 0.2
-            state = p0._replace(dq=p0.dq * 0.5, obstacle_velocity=ov)
+            dq_prev = p0.dq * 0.5
+            if options.max_joint_acceleration is not None:  # a random previous velocity
+                dq_prev = dq_prev + rng.normal(size=dq_prev.size) * rng.uniform(0.0, 0.5)
+            state = p0._replace(dq=dq_prev, obstacle_velocity=ov)
             if len(obs) and rng.random() < 0.3:  # a state from another obstacle list
                 state = state._replace(obstacle_velocity=np.zeros((0, 3)))
         a, b = py.step(q, xdot, obs, t, state), co.step(q, xdot, obs, t, state)
@@ -222,10 +235,14 @@ def _assert_same(robot, task, options, rng, n_states=25):
             "clearance",
             "scale",
             "safety_weight",
+            "accel_scale",
         ):
             x, y = getattr(da, name), getattr(db, name)
-            tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
+            # scale and accel_scale: from dq (its tolerance)
+            tol = (rel if name in ("scale", "accel_scale") else 1e-12) * max(1.0, abs(x))
             assert x == y or abs(x - y) <= tol, (name, x, y)
+        if da.accel_scale < 1.0:
+            modes.add("accel")  # the acceleration limit cut the task part of the change
         assert math.isnan(da.self_clearance) == math.isnan(db.self_clearance)
         if not math.isnan(da.self_clearance):  # the exact minimum over every self pair
             x, y = da.self_clearance, db.self_clearance
@@ -274,6 +291,8 @@ def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
         modes |= _assert_same(robot, task, options, rng)
     if options.avoids:  # the random obstacles do reach the avoidance branch
         assert modes & {"avoiding", "safety"}
+    if options.max_joint_acceleration is not None:  # and the acceleration limit bites
+        assert "accel" in modes
     if name in SELF_VARIATIONS and robot_name != "planar_3r":
         assert "self" in modes  # and the self rows are exercised
 
@@ -314,11 +333,8 @@ def test_whole_runs_agree(path, variant):
     q0 = sc.initial_q(robot)
     o = sc.variants[variant]
     if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
-        # acceleration limits run the Python step on both backends
-        assert not _core_runs(o) or robot.nq != robot.nv
-        pytest.skip(
-            "max_joint_acceleration runs the Python step (see test_what_the_core_does_not_run)"
-        )
+        assert robot.nq != robot.nv  # the only robots the core does not run
+        pytest.skip("this robot runs the Python step")
     a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
     b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
     dq = np.abs(a.q - b.q).max(axis=1)
@@ -341,22 +357,22 @@ def test_whole_runs_agree(path, variant):
 
 
 # ---------------------------------------------------------------- selection and errors
-def test_what_the_core_does_not_run_falls_back_to_the_python_step_and_says_why(panda, r3):
-    """Acceleration limits are not in the core: the Python step runs them, and says why."""
+def test_every_scenario_law_runs_in_the_core(panda, r3):
+    """Every option set of the shipped scenarios, the defaults, and acceleration limits."""
     from pinavoid._core.step import unsupported
 
-    for name, o in PYTHON_ONLY_OPTIONS.items():
-        assert unsupported(o, None), name
-    # the continuous default law runs in the core
+    assert not PYTHON_ONLY_OPTIONS, list(PYTHON_ONLY_OPTIONS)
+    assert any(o.max_joint_acceleration is not None for o in SCENARIO_OPTIONS.values())
     assert AvoidanceSolver(r3, "planar").backend == "core"
     assert AvoidanceSolver(panda, "position", BLEND_LAW).backend == "core"
     # the panda (an SRDF, 8 capsules) gets self-collision rows by default, in the core
     s = AvoidanceSolver(panda, "pose")
     assert s.self_collision and s.backend == "core", s.fallback_reason
     for base in (CORE_LAW, BLEND_LAW):
-        s = AvoidanceSolver(panda, "position", base.replace(max_joint_acceleration=10.0))
-        assert s.backend == "python" and "max_joint_acceleration" in s.fallback_reason
-    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
+        o = base.replace(max_joint_acceleration=10.0)
+        assert unsupported(o, panda) is None
+        s = AvoidanceSolver(panda, "position", o)
+        assert s.backend == "core" and s.fallback_reason is None
 
 
 def test_unsupported_options_run_the_python_step(panda, monkeypatch):

@@ -90,6 +90,11 @@ struct AvoidanceModel {
   Vec velocity_limits;  // (nv,), +inf where none
   bool has_velocity_limits = false;
   Vec q_lower, q_upper;  // (nv,) position limits (joint-limit push)
+  // joint acceleration limits [rad/s^2] (solver.acceleration_limits), size 0: none, and
+  // limit_acceleration's relative slack rho (solver.ACCELERATION_SLACK)
+  Vec acceleration_limits;
+  double acceleration_slack = 0.0;
+  bool limits_acceleration() const { return acceleration_limits.size() > 0; }
   Options options;
   // self-collision (selfcollision.SelfCollisionScreen): its capsules (the link capsules,
   // then the world-fixed ones, joint 0) and the checked pairs (capsule indices, a < b)
@@ -127,7 +132,7 @@ enum Diag : int {
   kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
   kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
   kObstacleVelocity = 26, kNarrowPhase = 29, kSafetyWeight = 30, kSelfClearance = 31,
-  kNonfinite = 32, kDiagSize = 33
+  kNonfinite = 32, kAccelScale = 33, kDiagSize = 34
 };
 enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
 
@@ -221,7 +226,9 @@ struct AvoidanceData {
         svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
         svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
         dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
-        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
+        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim),
+        keep(am.nv, am.nv), keep_scratch(am.nv, am.nv), u(am.nv), u_a(am.nv), u_t(am.nv),
+        delta(am.nv), limit(am.nv) {
     const Index k = std::min<Index>(am.task_dim, am.nv);
     S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
     centers.resize(am.capsules.size());
@@ -252,6 +259,10 @@ struct AvoidanceData {
   Vec S, f, finv, utx;
   Mat eye, P, PN;
   Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, dq_safe, coef, qbuf, e_task;
+  // acceleration limits (solver.limit_acceleration): the damped row projector of the
+  // avoidance rows, its V_r diag(f) scratch, the change u and its parts, delta, delta + eps
+  Mat keep, keep_scratch;
+  Vec u, u_a, u_t, delta, limit;
   // filtered obstacle velocities of the step (SolverState.obstacle_velocity) and the
   // previous step's (the run loop's state); has_vel_ff: the state carries them
   Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> vel_ff, vel_prev;
@@ -312,9 +323,11 @@ double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::Matri
 }
 
 /// The damped projector onto the row space of M (solver.damped_row_projector) into out.
+/// `scratch` (n x n, optional) holds V_r diag(f), so that the product allocates nothing.
 template <typename MatM>
 void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, double c0,
-                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out) {
+                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out,
+                          Mat* scratch = nullptr) {
   const auto& svd = pool.compute(M);
   const auto& S = svd.singularValues();
   const Index r = S.size();
@@ -324,7 +337,48 @@ void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, doubl
     f[i] = s > 0.0 ? s * s / (s * s + damping(s, sigma0, c0, law)) : 0.0;
   }
   const auto Vr = svd.matrixV().leftCols(r);
-  out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+  if (scratch) {
+    auto VF = scratch->leftCols(r);
+    VF.noalias() = Vr * f.asDiagonal();
+    out.noalias() = VF * Vr.transpose();
+  } else {
+    out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+  }
+}
+
+/// solver.limit_acceleration on ad.dq (the change from prev_dq bounded by ad.delta, the
+/// avoidance part ad.keep * u first when `have_keep`); returns the task scale s_t.
+inline double limit_acceleration(AvoidanceData& ad, const Eigen::Ref<const Vec>& prev_dq,
+                                 bool have_keep, double slack) {
+  ad.u = ad.dq - prev_dq;
+  if (!(ad.u.cwiseAbs().array() > ad.delta.array()).any()) return 1.0;
+  if (have_keep)
+    ad.u_a.noalias() = ad.keep * ad.u;
+  else
+    ad.u_a.setZero();
+  ad.u_t = ad.u - ad.u_a;
+  const Index n = ad.u.size();
+  bool big = false;
+  double ratio = std::numeric_limits<double>::infinity();
+  for (Index j = 0; j < n; ++j) {
+    if (std::abs(ad.u_a[j]) > 0.0) {
+      big = true;
+      ratio = std::min(ratio, ad.delta[j] / std::abs(ad.u_a[j]));
+    }
+  }
+  const double s_a = big ? std::min(1.0, ratio) : 1.0;
+  ad.u_a *= s_a;  // the base s_a u_a
+  const double u_max = ad.u.cwiseAbs().maxCoeff();
+  ad.limit = ad.delta + slack * (u_max + ad.delta.array()).matrix();  // delta + epsilon
+  double s_t = 1.0;
+  for (Index j = 0; j < n; ++j) {
+    const double ut = ad.u_t[j];
+    if (ut == 0.0) continue;
+    const double bound = ut > 0.0 ? ad.limit[j] - ad.u_a[j] : -ad.limit[j] - ad.u_a[j];
+    s_t = std::min(s_t, std::max(bound / ut, 0.0));
+  }
+  ad.dq = prev_dq + ad.u_a + s_t * ad.u_t;
+  return s_t;
 }
 
 /// The task in P_N (ad.PN) after the avoidance velocity ad.dq_avoid, into ad.dq_safe:
@@ -510,8 +564,9 @@ using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::
 /// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
 ///
 /// The state: `prev_vel` (the previous step's filtered obstacle velocities, or 0 rows),
-/// `has_state` (a previous step exists) and `dt` (time since it); the step's filtered
-/// velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
+/// `has_state` (a previous step exists), `dt` (time since it) and `prev_dq` (its executed
+/// joint velocity, (nv,) when `has_state`; read only with acceleration limits); the step's
+/// filtered velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
 ///
 /// Computes the joint Jacobians and frame placements of q into `data`, the task Jacobian of
 /// the end-effector frame, its SVD and adaptive DLS (eq. 17), the link-frame screen and Coal's
@@ -524,7 +579,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           AvoidanceData& ad, const Eigen::MatrixBase<ConfigVectorType>& q,
           const Eigen::MatrixBase<TaskVectorType>& xdot, const Obstacles& obs, const PosRef& pos,
           const PosRef& vel, const PosRef& prev_vel, bool has_state, double dt,
-          Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+          const Eigen::Ref<const Vec>& prev_dq, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
   const Options& o = am.options;
   const Index m = am.task_dim, n = am.nv;
   ad.n_narrow = 0;
@@ -570,6 +625,9 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   int mode = o.method == Method::Pinv ? kPlain : kTracking;
   int n_active = 0;
   double w_safe = 0.0;
+  // acceleration limits apply (solver._result): limits, a previous step, time has passed
+  const bool limit_acc = am.limits_acceleration() && has_state && dt > 0.0;
+  bool have_keep = false;  // ad.keep holds the damped row projector of the avoidance rows
   const Pair* closest = nullptr;
   ad.dq = ad.dq_task;
   ad.pairs.clear();
@@ -779,6 +837,16 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
             mode = kSafety;
           }
         }
+        if (limit_acc) {
+          // ---- the rows the acceleration limit keeps first (ctx.keep_rows): W N with
+          // W = sqrt(a_i / A) (blend), sqrt(a_i / a_max) (paper), and their damped projector
+          const double A = o.multi == Multi::Blend ? (o.gain_a > 0.0 ? o.gain_a : 1.0) : a_max;
+          auto Nw = ad.Nw.topRows(rows);
+          for (Index i = 0; i < rows; ++i) Nw.row(i) = N.row(i) * std::sqrt(ad.weight[i] / A);
+          internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                         ad.svd_pool, ad.coef, ad.keep, &ad.keep_scratch);
+          have_keep = true;
+        }
       }
     }
   }
@@ -793,6 +861,14 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
       ad.dq /= ratio;
       scale = 1.0 / ratio;
     }
+  }
+  // ---- acceleration limits (the avoidance part of the change first), then the speed limits
+  double s_t = 1.0;
+  if (limit_acc) {
+    ad.delta = am.acceleration_limits * dt;
+    s_t = internal::limit_acceleration(ad, prev_dq, have_keep, am.acceleration_slack);
+    if (am.has_velocity_limits)
+      ad.dq = ad.dq.cwiseMax(-am.velocity_limits).cwiseMin(am.velocity_limits);
   }
   dq_out = ad.dq;
 
@@ -812,6 +888,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kSafetyWeight] = w_safe;
   diag[kSelfClearance] = self_clear;
   diag[kNonfinite] = nonfinite ? 1.0 : 0.0;
+  diag[kAccelScale] = s_t;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

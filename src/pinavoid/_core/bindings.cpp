@@ -154,6 +154,18 @@ class Core {
     ad_->reserve(am_, std::max<Index>(1, obs_.size()));
   }
 
+  /// Joint acceleration limits [rad/s^2], (nv,) (size 0: none), and limit_acceleration's
+  /// relative slack (solver.ACCELERATION_SLACK).
+  void set_acceleration_limits(const Vec& limits, double slack) {
+    if (limits.size() != 0 && limits.size() != am_.nv)
+      throw nb::value_error("acceleration limits must have size nv (or 0: none)");
+    if (limits.size() && !(limits.array() > 0.0).all())
+      throw nb::value_error("acceleration limits must be > 0");
+    if (!(slack >= 0.0)) throw nb::value_error("the slack must be >= 0");
+    am_.acceleration_limits = limits;
+    am_.acceleration_slack = slack;
+  }
+
   /// Obstacles: kind 0 sphere (radius), 1 capsule (radius, length), 2 box (size x, y, z).
   void set_obstacles(const Eigen::VectorXi& kinds, const Eigen::Ref<const RowX3>& params,
                      const Eigen::Ref<const RowX9>& rotations, const Vec& bounding_radii) {
@@ -177,18 +189,20 @@ class Core {
     ad_->reserve(am_, K);
   }
 
-  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t) and out
-  /// (vel_out, (3K,)): returns true when the step's state carries filtered velocities.
+  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t, prev_dq:
+  /// state.dq, (nv,), or (0,) without a state) and out (vel_out, (3K,)): returns true when
+  /// the step's state carries filtered velocities.
   bool step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
             const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
             const Eigen::Ref<const RowX3>& prev_vel, bool has_state, double dt,
-            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
+            const Eigen::Ref<const Vec>& prev_dq, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag,
+            Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
         diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
-        vel_out.size() != 3 * obs_.size())
+        vel_out.size() != 3 * obs_.size() || (has_state && prev_dq.size() != am_.nv))
       throw nb::value_error("step: wrong array sizes");
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, prev_vel, has_state, dt,
-                   dq_out, diag);
+                   prev_dq, dq_out, diag);
     return out_state(vel_out);
   }
 
@@ -205,7 +219,7 @@ class Core {
     if (!q.allFinite()) return 2;
     if (!xdot.allFinite()) return 3;
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
-                   dq_out, diag);
+                   ad_->u.head(0), dq_out, diag);
     return out_state(vel_out) ? 8 : 0;
   }
 
@@ -306,10 +320,12 @@ NB_MODULE(_ext, m) {
            "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
       .def("set_self_collision", &Core::set_self_collision, "joint_ids"_a, "rot_in_joint"_a,
            "center_in_joint"_a, "half_length"_a, "radius"_a, "pair_a"_a, "pair_b"_a)
+      .def("set_acceleration_limits", &Core::set_acceleration_limits, "limits"_a, "slack"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
-           "dt"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(), "vel_out"_a.noconvert())
+           "dt"_a, "prev_dq"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
+           "vel_out"_a.noconvert())
       .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
            "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
            "vel_out"_a.noconvert())

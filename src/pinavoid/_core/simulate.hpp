@@ -81,6 +81,14 @@ inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obsta
   return true;
 }
 
+/// controller.braking_bound: the largest speed from which braking by a dt per tick stops
+/// within `distance`, a dt (sqrt(1/4 + 2 d' / (a dt^2)) - 1/2), d' = max(d - a dt^2 / 8, 0).
+inline double braking_bound(double distance, double a, double dt) {
+  const double d = std::max(distance - a * dt * dt / 8.0, 0.0);
+  const double adt = a * dt;
+  return adt * (std::sqrt(0.25 + 2.0 * d / (adt * dt)) - 0.5);
+}
+
 inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
                            const pinocchio::Data& data) {
   for (size_t l = 0; l < am.capsules.size(); ++l) {
@@ -103,7 +111,8 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
          Progress&& progress) {
   const Index n = in.x_ref.rows() - 1, m = am.task_dim, K = obs.size();
   const int fid = am.ee_frame_id;
-  Vec q = q0, dq(am.nv), xdot(m), diag(kDiagSize), qn(model.nq), vstep(am.nv);
+  Vec q = q0, dq(am.nv), dq_prev = Vec::Zero(am.nv), xdot(m), diag(kDiagSize), qn(model.nq),
+      vstep(am.nv);
   std::vector<double> bounds;
   std::vector<int> order;
   Pair pair;
@@ -129,13 +138,23 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
         xdot.segment<3>(3) += in.feedback_gain * pinocchio::log3(Rerr);
       }
     }
-    // the state: the previous step's time and filtered obstacle velocities
+    // the state: the previous step's time, executed velocity and filtered obstacle velocities
     const PosRef prev_vel(ad.vel_prev.topRows(have_prev ? K : 0));
-    step(model, data, am, ad, q, xdot, obs, pos, vel, prev_vel, i > 0, t - t_prev, dq, diag);
+    step(model, data, am, ad, q, xdot, obs, pos, vel, prev_vel, i > 0, t - t_prev, dq_prev, dq,
+         diag);
     have_prev = ad.has_vel_ff;
     if (have_prev) ad.vel_prev = ad.vel_ff;
     t_prev = t;
     if (in.clamp && i < n) {
+      if (am.limits_acceleration()) {
+        // Controller._braked: towards each limit at most the speed that can still stop
+        // within the distance left by braking a dt per tick (controller.braking_bound)
+        for (Index j = 0; j < am.nv; ++j) {
+          const double a = am.acceleration_limits[j];
+          dq[j] = std::min(std::max(dq[j], -internal::braking_bound(q[j] - q_lo[j], a, in.dt)),
+                           internal::braking_bound(q_hi[j] - q[j], a, in.dt));
+        }
+      }
       // clamp_step: the recorded dq is the one executed
       for (Index j = 0; j < am.nv; ++j) {
         double lo = (q_lo[j] - q[j]) / in.dt, hi = (q_hi[j] - q[j]) / in.dt;
@@ -144,6 +163,7 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
         dq[j] = std::min(std::max(dq[j], lo), hi);
       }
     }
+    dq_prev = dq;  // the state's dq: the velocity executed (Controller.step)
     out.t[i] = t;
     out.q.row(i) = q.transpose();
     out.dq.row(i) = dq.transpose();

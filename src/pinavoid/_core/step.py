@@ -16,12 +16,20 @@ import numpy as np
 
 from ..distance import PairDistance
 from ..obstacles import Box, Capsule, ObstacleSet, Sphere
-from ..solver import MODES, SolverOptions, SolverState, StepDiagnostics, StepResult
+from ..solver import (
+    ACCELERATION_SLACK,
+    MODES,
+    SolverOptions,
+    SolverState,
+    StepDiagnostics,
+    StepResult,
+)
 from . import DIAG_SIZE, Core
 
 __all__ = ["CoreStep", "unsupported"]
 
 _NO_VELOCITY = np.zeros((0, 3))
+_NO_DQ = np.zeros(0)
 
 
 #: The options the core implements, and the values of each choice it knows (in its enum
@@ -45,13 +53,13 @@ CORE_NUMBERS = (
 )  # fmt: skip
 CORE_OPTIONS = frozenset(
     (*CORE_CHOICES, *CORE_NUMBERS, "obstacle_feedforward", "safety_distance",
-     "joint_limit_margin", "max_joint_speed", "use_velocity_limits")
+     "joint_limit_margin", "max_joint_speed", "use_velocity_limits",
+     "max_joint_acceleration")
 )  # fmt: skip
-#: Options of the continuous law the core does not implement yet, with the value (as a
-#: predicate) under which the Python step does exactly what the core does: the paper's law.
-#: ``self_collision`` is decided by the solver (it knows whether there are pairs).
+#: Options the core does not read, with the value (as a predicate) under which the Python
+#: step does exactly what the core does. ``self_collision`` is decided by the solver (it
+#: knows whether there are pairs and hands them to the core).
 CORE_EQUIVALENT = {
-    "max_joint_acceleration": lambda o: o.max_joint_acceleration is None,
     "self_collision": lambda o: True,
 }
 
@@ -166,6 +174,10 @@ class CoreStep:
                 np.array([p.index_a for p in screen.pairs], dtype=np.int32),
                 np.array([p.index_b for p in screen.pairs], dtype=np.int32),
             )
+        if solver.acceleration_limits is not None:
+            self.core.set_acceleration_limits(
+                np.ascontiguousarray(solver.acceleration_limits, dtype=float), ACCELERATION_SLACK
+            )
         self.diag = np.zeros(DIAG_SIZE)
         self.run = self._run
         self._obstacles: tuple = ()
@@ -208,19 +220,22 @@ class CoreStep:
     ) -> StepResult:
         """The step on validated inputs (as ``AvoidanceSolver._step``).
 
-        ``state`` (the previous step's, or ``None``) passes its time and filtered obstacle
-        velocities to the core; the step's own are returned in ``diagnostics.state``.
+        ``state`` (the previous step's, or ``None``) passes its time, executed velocity and
+        filtered obstacle velocities to the core; the step's own are returned in ``diagnostics.state``.
         """
         pos, vel = self._place(obs, t)
         dq = np.empty(self.nv)
         vel_out = np.empty((len(obs), 3))
         flat = vel_out.reshape(-1)  # a view: the core writes (3K,)
         if state is None:
-            prev, has_state, dt = _NO_VELOCITY, False, 0.0
+            prev, has_state, dt, prev_dq = _NO_VELOCITY, False, 0.0, _NO_DQ
         else:
             prev = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
             has_state, dt = True, float(t) - float(state.t)
-        filtered = self.core.step(q, xdot, pos, vel, prev, has_state, dt, dq, self.diag, flat)
+            prev_dq = np.ascontiguousarray(state.dq, dtype=float)  # the velocity executed
+        filtered = self.core.step(
+            q, xdot, pos, vel, prev, has_state, dt, prev_dq, dq, self.diag, flat
+        )
         return StepResult(dq, self.diagnostics(t, dq, vel_out if filtered else _NO_VELOCITY))
 
     def try_step(self, q, xdot, obstacles, t, state=None) -> StepResult | None:
@@ -293,5 +308,6 @@ class CoreStep:
             self_clearance=v[31],
             nonfinite=v[32] == 1.0,
             safety_weight=v[30],
+            accel_scale=v[33],
             state=SolverState(float(t), dq, obstacle_velocity),
         )
