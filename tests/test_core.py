@@ -356,6 +356,28 @@ def test_whole_runs_agree(path, variant):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-9, err_msg=name)
 
 
+@pytest.mark.slow
+def test_whole_run_brakes_at_the_position_limits_like_the_controller(panda, monkeypatch):
+    """Acceleration limits in the C++ loop: the braking bound and the executed velocity.
+
+    The reference runs out of reach, so the arm stretches until joint 2 sits on its limit:
+    the Python loop's braking bound (``Controller._braked``) changes this run, and the C++
+    loop must record the same series.
+    """
+    from pinavoid import controller
+    from pinavoid.simulate import Task
+
+    task = Task("position", velocity=[0.8, 0.0, -0.6], duration=3.0, dt=5e-3)
+    o = SolverOptions(max_joint_acceleration=[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+    a = simulate(panda, task, panda.q0, [], o, backend="python")
+    b = simulate(panda, task, panda.q0, [], o, backend="core")
+    for name in ("q", "dq", "sigma_min", "mode"):
+        np.testing.assert_allclose(b.series[name], a.series[name], rtol=0, atol=1e-9, err_msg=name)
+    monkeypatch.setattr(controller.Controller, "_braked", lambda self, q, dq: dq)
+    unbraked = simulate(panda, task, panda.q0, [], o, backend="python")
+    assert np.abs(unbraked.series["dq"] - a.series["dq"]).max() > 1e-3  # braking did act
+
+
 # ---------------------------------------------------------------- selection and errors
 def test_every_scenario_law_runs_in_the_core(panda, r3):
     """Every option set of the shipped scenarios, the defaults, and acceleration limits."""
