@@ -378,6 +378,62 @@ def test_whole_run_brakes_at_the_position_limits_like_the_controller(panda, monk
     assert np.abs(unbraked.series["dq"] - a.series["dq"]).max() > 1e-3  # braking did act
 
 
+# ---------------------------------------------------------------- the screen alone
+def _brute_distances(robot, data, obs: ObstacleSet, t: float) -> list:
+    """Coal's distance of every link-obstacle pair, sorted: [(distance, link, obstacle)]."""
+    import coal
+
+    req = coal.DistanceRequest()
+    out = []
+    pos = obs.positions(t)
+    for li, cap in enumerate(robot.capsules):
+        M = data.oMi[cap.joint_id] * pin.SE3(cap.rotation_in_joint, cap.center_in_joint)
+        g = coal.Capsule(cap.radius, 2.0 * cap.half_length)
+        T1 = coal.Transform3s(M.rotation, M.translation)
+        for k, (geom, R) in enumerate(zip(obs.geometries, obs.rotations, strict=True)):
+            res = coal.DistanceResult()
+            out.append((coal.distance(g, T1, geom, coal.Transform3s(R, pos[k]), req, res), li, k))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
+def test_min_distance_is_the_brute_force_minimum(robot_name, r3, panda, xarm7):
+    """``Core.min_distance``: the exact minimum over every pair, with far obstacles pruned."""
+    robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
+    rng = np.random.default_rng(zlib.crc32(robot_name.encode()))
+    solver = AvoidanceSolver(robot, "position" if robot_name != "planar_3r" else "planar")
+    lo, hi = robot.position_limits
+    data = robot.model.createData()
+    pruned = 0
+    for i in range(40):
+        q = rng.uniform(lo, hi)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacements(robot.model, data)
+        near = _random_obstacles(robot, data, rng, n_max=4)
+        far = [
+            Sphere(center=rng.normal(size=3) * 1.5, radius=float(rng.uniform(0.01, 0.1)))
+            for _ in range(int(rng.integers(0, 30)))
+        ]
+        obs = ObstacleSet(near + far if i % 2 else far + near)
+        t = float(rng.uniform(0.0, 1.0))
+        got = solver._core.min_distance(q, obs, t)
+        every = _brute_distances(robot, data, obs, t)
+        if not every:
+            assert got == (math.inf, -1, -1)
+            continue
+        ref = every[0]
+        tol = 1e-9 if ref[0] < 0.0 else 1e-12  # EPA in penetration: see _tolerance
+        assert abs(got[0] - ref[0]) <= tol, (got, ref)
+        if len(every) == 1 or every[1][0] - ref[0] > tol:  # no tie: the same pair
+            assert got[1:] == ref[1:], (got, ref)
+        n_pairs = len(robot.capsules) * len(obs)
+        assert 1 <= solver._core.core.n_narrow <= n_pairs
+        pruned += solver._core.core.n_narrow < n_pairs
+    assert pruned > 20  # the bounds do skip Coal calls
+    with pytest.raises(ValueError, match="finite"):
+        solver._core.core.min_distance(np.full(robot.nq, np.nan), obs.positions(0.0))
+
+
 # ---------------------------------------------------------------- selection and errors
 def test_every_scenario_law_runs_in_the_core(panda, r3):
     """Every option set of the shipped scenarios, the defaults, and acceleration limits."""

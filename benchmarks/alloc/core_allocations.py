@@ -4,7 +4,9 @@
     LD_PRELOAD=/tmp/libcount.so python benchmarks/alloc/core_allocations.py
 
 Calls ``Core.step`` directly (no Python-side wrapper) on 400 random states with three spheres
-near random links; the warm-up pass creates the SVD of every row count once.
+near random links, with a previous state (time 10 ms earlier, a random executed velocity:
+the acceleration limits apply where set); the warm-up pass creates the SVD of every row
+count once. Then ``Core.min_distance`` (the screen alone) on 100 spheres.
 """
 
 import ctypes
@@ -49,6 +51,8 @@ for rname, task, opts in [
     ),
     ("xarm7", "pose", SolverOptions(method="pinv")),
     ("xarm7", "pose", SolverOptions(method="dls", joint_limit_margin=0.4)),
+    ("panda", "pose", SolverOptions(max_joint_acceleration=2.0, max_joint_speed=0.5)),
+    ("xarm7", "position", SolverOptions(max_joint_acceleration=2.0, multi="all", d1=0.08)),
 ]:
     r = pinavoid.load_robot(rname)
     s = AvoidanceSolver(r, task, opts)
@@ -68,20 +72,39 @@ for rname, task, opts in [
                 for j in rng.integers(len(r.capsules), size=3)
             ]
         )
-        states.append((q, rng.normal(size=len(s.rows)) * 0.1, pos))
+        states.append((q, rng.normal(size=len(s.rows)) * 0.1, pos, rng.normal(size=r.nv) * 0.3))
     oset = ObstacleSet([Sphere(center=p, radius=0.03) for p in states[0][2]])
     c._use(oset)
     dq = np.empty(r.nv)
     vel = np.zeros((3, 3))
+    vel_out = np.empty(9)
+    prev_vel = np.zeros((3, 3))
     modes = {}
-    for q, xd, pos in states:  # warm-up: every row count meets its SVD once
-        c.core.step(q, xd, pos, vel, dq, c.diag)
+    for q, xd, pos, v0 in states:  # warm-up: every row count meets its SVD once
+        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
     lib.pa_start()
-    for q, xd, pos in states:
-        c.core.step(q, xd, pos, vel, dq, c.diag)
+    for q, xd, pos, v0 in states:
+        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
     n = lib.pa_stop()
-    for q, xd, pos in states:
-        c.core.step(q, xd, pos, vel, dq, c.diag)
+    for q, xd, pos, v0 in states:
+        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
         m = int(c.diag[4])
         modes[m] = modes.get(m, 0) + 1
     print(rname, task, "mallocs in", len(states), "steps:", n, "modes", modes)
+
+# the screen alone: Core.min_distance on 100 spheres
+r = pinavoid.load_robot("panda")
+s = AvoidanceSolver(r, "position")
+rng = np.random.default_rng(1)
+oset = ObstacleSet([Sphere(center=p, radius=0.03) for p in rng.normal(size=(100, 3)) * 0.6])
+s._core._use(oset)
+lo, hi = r.position_limits
+qs = [rng.uniform(lo, hi) for _ in range(400)]
+pos = oset.positions(0.0)
+for q in qs:
+    s._core.core.min_distance(q, pos)
+lib.pa_start()
+for q in qs:
+    s._core.core.min_distance(q, pos)
+n = lib.pa_stop()
+print("panda min_distance, 100 spheres: mallocs in", len(qs), "calls:", n)

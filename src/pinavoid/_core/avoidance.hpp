@@ -249,6 +249,9 @@ struct AvoidanceData {
     demand.resize(n_pairs);
     target.resize(n_pairs); weight.resize(n_pairs); e.resize(n_pairs); ref.resize(n_pairs);
     order.reserve(n_pairs);
+    const size_t n_link_pairs = am.capsules.size() * static_cast<size_t>(n_obstacles);
+    screen_bounds.reserve(n_link_pairs);
+    screen_order.reserve(n_link_pairs);
     vel_ff.resize(n_obstacles, 3);
     vel_prev.resize(n_obstacles, 3);
   }
@@ -277,6 +280,9 @@ struct AvoidanceData {
   std::vector<double> self_lb;
   std::vector<int> self_order;
   std::vector<SelfHit> self_hits;
+  // internal::closest_any: the lower bound of every link-obstacle pair and the order
+  std::vector<double> screen_bounds;
+  std::vector<int> screen_order;
   Mat N, M, Nw;
   Vec target, weight, e, ref, demand;
   coal::DistanceRequest request;
@@ -288,6 +294,8 @@ struct AvoidanceData {
 };
 
 // ------------------------------------------------------------------ internals
+using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>;
+
 namespace internal {
 
 /// M^+_lambda e with singular-value-wise damping (solver.damped_inverse_apply) into x;
@@ -556,10 +564,66 @@ inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::
   p.normal = n;
 }
 
+/// The closest pair over every link and obstacle, exact (DistanceScreen.closest): Coal is
+/// called in the order of the point-to-segment lower bounds until the next bound exceeds the
+/// best distance found.  Needs the capsule frames of the state in ad.centers / ad.rotations;
+/// allocates nothing after AvoidanceData::reserve for this obstacle count (the bounds and
+/// the order are sorted in ad's buffers, ties by index: the order of a stable sort).
+inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles& obs,
+                        const PosRef& pos, Pair& out) {
+  const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
+  if (L == 0 || K == 0) return false;
+  std::vector<double>& bounds = ad.screen_bounds;
+  std::vector<int>& order = ad.screen_order;
+  bounds.resize(static_cast<size_t>(L) * K);
+  for (int l = 0; l < L; ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    for (int k = 0; k < K; ++k) {
+      const Vec3 ol = ad.rotations[l].transpose() * (pos.row(k).transpose() - ad.centers[l]);
+      const double dz = std::max(std::abs(ol[2]) - c.half_length, 0.0);
+      bounds[l * K + k] =
+          std::sqrt(dz * dz + ol[0] * ol[0] + ol[1] * ol[1]) - c.radius - obs.bounding_radii[k];
+    }
+  }
+  const int first = static_cast<int>(std::min_element(bounds.begin(), bounds.end()) - bounds.begin());
+  double best_d = query(am, ad, obs, first / K, first % K, pos, ad.best);
+  int best = first;
+  order.clear();
+  for (int i = 0; i < L * K; ++i)
+    if (bounds[i] <= best_d) order.push_back(i);
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return bounds[a] < bounds[b] || (bounds[a] == bounds[b] && a < b);
+  });
+  for (int idx : order) {
+    if (bounds[idx] > best_d) break;
+    if (idx == first) continue;
+    const double d = query(am, ad, obs, idx / K, idx % K, pos, ad.result);
+    if (d < best_d) {
+      best_d = d;
+      best = idx;
+      std::swap(ad.result, ad.best);
+    }
+  }
+  record(ad, best / K, best % K, best_d, ad.best, out);
+  return true;
+}
+
+/// The link capsules' world frames of the kinematics in `data` (data.oMi) into ad.
+inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
+                           const pinocchio::Data& data) {
+  for (size_t l = 0; l < am.capsules.size(); ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    ad.centers[l] += oMi.translation();
+  }
+}
+
+
 }  // namespace internal
 
 // ------------------------------------------------------------------ the step
-using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>;
 
 /// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
 ///

@@ -283,6 +283,27 @@ class Core {
                   });
   }
 
+  /// The exact minimum distance between the link capsules and the obstacles at `pos` (K, 3)
+  /// for q: the forward kinematics of q (joint placements, into the shared data), the
+  /// link-frame lower bounds, Coal in their order until the next bound exceeds the best
+  /// (internal::closest_any; no allocation after set_obstacles). Returns (distance [m],
+  /// link_index, obstacle_index), (inf, -1, -1) without capsules or obstacles.
+  nb::tuple min_distance(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
+    if (q.size() != model_.nq || pos.rows() != obs_.size())
+      throw nb::value_error("min_distance: q must have size nq and positions one row per obstacle");
+    if (!q.allFinite() || !pos.allFinite())
+      throw nb::value_error("min_distance: q and the positions must be finite");
+    pinocchio::forwardKinematics(model_, data_, q);
+    internal::capsule_frames(am_, *ad_, data_);
+    ad_->n_narrow = 0;
+    if (!internal::closest_any(am_, *ad_, obs_, pos, pair_))
+      return nb::make_tuple(std::numeric_limits<double>::infinity(), -1, -1);
+    return nb::make_tuple(pair_.distance, pair_.link_index, pair_.obstacle_index);
+  }
+
+  /// Coal calls of the last min_distance (or step).
+  int n_narrow() const { return ad_->n_narrow; }
+
   /// The step's filtered obstacle velocities into vel_out (3K,, row by row), if any.
   bool out_state(Eigen::Ref<Vec> vel_out) const {
     if (ad_->has_vel_ff)
@@ -300,6 +321,7 @@ class Core {
   AvoidanceModel am_;
   std::unique_ptr<AvoidanceData> ad_;
   Obstacles obs_;
+  Pair pair_;  // min_distance's result
 };
 
 }  // namespace pinavoid
@@ -330,6 +352,8 @@ NB_MODULE(_ext, m) {
            "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
            "vel_out"_a.noconvert())
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
+      .def("min_distance", &Core::min_distance, "q"_a, "positions"_a)
+      .def_prop_ro("n_narrow", &Core::n_narrow)
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);
 }

@@ -1,9 +1,10 @@
 // pinavoid core: the simulation loop (pinavoid/simulate.py's simulate, the reference).
 //
 // Integrates the step along a precomputed reference (positions, velocities, obstacle
-// placements per sample), clamps to the position limits, and records every series of the run
-// into preallocated arrays.  The closest pair is recorded from the step when one is in range,
-// else from an exact branch and bound over all pairs (distance.DistanceScreen.closest).
+// placements per sample), brakes and clamps at the position limits, and records every series
+// of the run into preallocated arrays.  The closest pair is recorded from the step when one is
+// in range, else from an exact branch and bound over all pairs (internal::closest_any in
+// avoidance.hpp, distance.DistanceScreen.closest).
 #pragma once
 
 #include <numeric>
@@ -41,63 +42,12 @@ struct RunOutput {
 
 namespace internal {
 
-/// The closest pair over every link and obstacle, exact (DistanceScreen.closest): Coal is
-/// called in the order of the point-to-segment lower bounds until the next bound exceeds the
-/// best distance found.  Needs the capsule frames of the state in ad.centers / ad.rotations.
-inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles& obs,
-                        const PosRef& pos, Pair& out, std::vector<double>& bounds,
-                        std::vector<int>& order) {
-  const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
-  if (L == 0 || K == 0) return false;
-  bounds.resize(static_cast<size_t>(L) * K);
-  for (int l = 0; l < L; ++l) {
-    const LinkCapsule& c = am.capsules[l];
-    for (int k = 0; k < K; ++k) {
-      const Vec3 ol = ad.rotations[l].transpose() * (pos.row(k).transpose() - ad.centers[l]);
-      const double dz = std::max(std::abs(ol[2]) - c.half_length, 0.0);
-      bounds[l * K + k] =
-          std::sqrt(dz * dz + ol[0] * ol[0] + ol[1] * ol[1]) - c.radius - obs.bounding_radii[k];
-    }
-  }
-  const int first = static_cast<int>(std::min_element(bounds.begin(), bounds.end()) - bounds.begin());
-  double best_d = query(am, ad, obs, first / K, first % K, pos, ad.best);
-  int best = first;
-  order.clear();
-  for (int i = 0; i < L * K; ++i)
-    if (bounds[i] <= best_d) order.push_back(i);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return bounds[a] < bounds[b]; });
-  for (int idx : order) {
-    if (bounds[idx] > best_d) break;
-    if (idx == first) continue;
-    const double d = query(am, ad, obs, idx / K, idx % K, pos, ad.result);
-    if (d < best_d) {
-      best_d = d;
-      best = idx;
-      std::swap(ad.result, ad.best);
-    }
-  }
-  record(ad, best / K, best % K, best_d, ad.best, out);
-  return true;
-}
-
 /// controller.braking_bound: the largest speed from which braking by a dt per tick stops
 /// within `distance`, a dt (sqrt(1/4 + 2 d' / (a dt^2)) - 1/2), d' = max(d - a dt^2 / 8, 0).
 inline double braking_bound(double distance, double a, double dt) {
   const double d = std::max(distance - a * dt * dt / 8.0, 0.0);
   const double adt = a * dt;
   return adt * (std::sqrt(0.25 + 2.0 * d / (adt * dt)) - 0.5);
-}
-
-inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
-                           const pinocchio::Data& data) {
-  for (size_t l = 0; l < am.capsules.size(); ++l) {
-    const LinkCapsule& c = am.capsules[l];
-    const auto& oMi = data.oMi[c.joint_id];
-    ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
-    ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
-    ad.centers[l] += oMi.translation();
-  }
 }
 
 }  // namespace internal
@@ -113,8 +63,6 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
   const int fid = am.ee_frame_id;
   Vec q = q0, dq(am.nv), dq_prev = Vec::Zero(am.nv), xdot(m), diag(kDiagSize), qn(model.nq),
       vstep(am.nv);
-  std::vector<double> bounds;
-  std::vector<int> order;
   Pair pair;
   bool have_prev = false;
   double t_prev = 0.0;
@@ -186,7 +134,7 @@ void run(const pinocchio::Model& model, pinocchio::Data& data, const AvoidanceMo
         pair.point_obstacle = diag.segment<3>(kPointObstacle);
       } else {
         internal::capsule_frames(am, ad, data);
-        have = internal::closest_any(am, ad, obs, pos, pair, bounds, order);
+        have = internal::closest_any(am, ad, obs, pos, pair);
       }
       if (have) {
         out.clearance[i] = pair.distance;

@@ -262,6 +262,25 @@ class CoreStep:
             return None
         return StepResult(dq, self.diagnostics(t, dq, vel_out if status else _NO_VELOCITY))
 
+    def min_distance(self, q: np.ndarray, obs: ObstacleSet, t: float) -> tuple[float, int, int]:
+        """The exact minimum link-obstacle distance at ``q`` (the core's screen and Coal).
+
+        Writes the forward kinematics of ``q`` into the solver's ``data``. The core's
+        branch and bound (the link-frame lower bounds, Coal in their order), the same
+        result as :meth:`~pinavoid.distance.DistanceScreen.closest`.
+
+        Args:
+            q: configuration, shape (nq,), float64.
+            obs: the obstacles (handed to the core when their shapes change).
+            t: time [s] (places moving obstacles).
+
+        Returns:
+            ``(distance [m], link_index, obstacle_index)``; ``(inf, -1, -1)`` without
+            obstacles. ``self.core.n_narrow`` is the number of Coal calls it made.
+        """
+        pos, _ = self._place(obs, t)
+        return self.core.min_distance(q, pos)
+
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))

@@ -1,18 +1,25 @@
 """The distance screen against the C++ brute force and Coal's broad phase.
 
-Three ways to the exact minimum link-obstacle distance of the panda among N spheres:
+Ways to the exact minimum link-obstacle distance of the panda among N spheres:
 
-- the link-frame screen (:meth:`DistanceScreen.closest`, branch and bound in numpy, Coal
-  on the survivors) and its activation-distance query (:meth:`DistanceScreen.compute`);
+- the core's link-frame screen (``Core.min_distance`` through
+  :meth:`pinavoid._core.step.CoreStep.min_distance`'s core: the forward kinematics of q,
+  the lower bounds, Coal in their order until the next bound exceeds the best, all in C++;
+  the timed ``screen_min``);
+- the same branch and bound in numpy (:meth:`DistanceScreen.closest`, Coal on the
+  survivors; ``screen_numpy_min``) and its activation-distance query
+  (:meth:`DistanceScreen.compute`; ``screen_within``);
 - the brute force baseline: one call of Pinocchio's ``pin.computeDistances`` on a
   ``GeometryModel`` holding the link capsules, the spheres and every link-obstacle pair
   (after ``pin.updateGeometryPlacements``), Coal on every pair, all in C++;
 - Coal's ``DynamicAABBTreeCollisionManager`` (links and obstacles in two trees).
 
 Every call takes the next sample of the recorded trajectory: the forward kinematics of its
-configuration is precomputed (the same ``pin.Data`` for every method, not timed) and the
-moving sphere is at the sample's position (the scene as a controller senses it:
-:meth:`~.scenes.Trajectory.sensed_sets`, built before timing, the same for every method).
+configuration is precomputed (the same ``pin.Data`` for every method, not timed; the core's
+screen computes its own from q inside the timed call) and the moving sphere is at the
+sample's position (the scene as a controller senses it:
+:meth:`~.scenes.Trajectory.sensed_sets`, built before timing, the same for every method;
+every method evaluates ``positions(t)`` inside its call).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import pinocchio as pin
 from ..distance import DistanceScreen
 from ..obstacles import ObstacleSet
 from ..robot import load_robot
+from ..solver import AvoidanceSolver
 from .scenes import arm_trajectory, panda_scene
 from .timing import interleaved
 
@@ -137,13 +145,34 @@ class BroadPhase:
         return float(cb.data.result.min_distance)
 
 
+class CoreScreen:
+    """The core's screen alone: ``Core.min_distance(q, positions)`` (forward kinematics inside)."""
+
+    def __init__(self, robot, obstacles: ObstacleSet):
+        solver = AvoidanceSolver(robot, "position")
+        if solver._core is None:
+            raise RuntimeError(f"the compiled core is not available: {solver.fallback_reason}")
+        solver._core._use(obstacles)  # the Coal shapes, once
+        self.core = solver._core.core
+
+    def min_distance(self, q: np.ndarray, obstacles: ObstacleSet, t: float) -> float:
+        """Exact minimum distance over every pair [m]."""
+        return self.core.min_distance(q, obstacles.positions(t))[0]
+
+
 def bench_screen(sizes: Sequence[int], reps: int, n_states: int = 40) -> list[dict]:
-    """Screen vs the C++ brute force vs Coal's broad phase, for every obstacle count."""
+    """The core's screen vs the C++ brute force vs Coal's broad phase vs the numpy screen.
+
+    ``speedup["screen_vs_brute_cpp_min"]`` is the core's screen against the brute force
+    (the target "screen faster than C++ brute force"); ``screen_numpy_vs_brute_cpp_min``
+    the numpy screen's.
+    """
     robot = load_robot("panda")
     traj = arm_trajectory(robot)
     idx = np.linspace(0, len(traj.q) - 1, n_states).astype(int)
-    datas, ts, picks = [], [], []
+    datas, ts, picks, qs = [], [], [], []
     for i in idx:
+        qs.append(np.ascontiguousarray(traj.q[i], dtype=float))
         d = robot.model.createData()
         pin.forwardKinematics(robot.model, d, traj.q[i])
         pin.updateFramePlacements(robot.model, d)
@@ -155,13 +184,17 @@ def bench_screen(sizes: Sequence[int], reps: int, n_states: int = 40) -> list[di
     for n in sizes:
         scene = panda_scene(robot, n)
         bp, bf = BroadPhase(screen, scene), BruteForce(robot, scene)
+        cs = CoreScreen(robot, scene)
         sensed = traj.sensed_sets(scene)
         sets = [sensed[i] for i in picks]
         # correctness on every state (untimed)
         d_s, d_b, d_bp, calls, calls_w, n_in_s, n_in_b = [], [], [], [], [], [], []
-        for d, obs, t in zip(datas, sets, ts, strict=True):
+        d_c, calls_c = [], []
+        for q, d, obs, t in zip(qs, datas, sets, ts, strict=True):
             pair, c = screen.closest(d, obs, t)
             rep = screen.compute(d, obs, t, WITHIN)
+            d_c.append(cs.min_distance(q, obs, t))
+            calls_c.append(cs.core.n_narrow)
             d_s.append(pair.distance)
             calls.append(c)
             calls_w.append(rep.n_narrow_phase)
@@ -174,9 +207,13 @@ def bench_screen(sizes: Sequence[int], reps: int, n_states: int = 40) -> list[di
         def at(k: int, m: int = m, sets: list = sets) -> tuple[pin.Data, ObstacleSet, float]:
             return datas[k % m], sets[k % m], ts[k % m]
 
+        def at_q(k: int, m: int = m, sets: list = sets) -> tuple[np.ndarray, ObstacleSet, float]:
+            return qs[k % m], sets[k % m], ts[k % m]
+
         st = interleaved(
             {
-                "screen_min": lambda k: screen.closest(*at(k)),
+                "screen_min": lambda k, c=cs: c.min_distance(*at_q(k)),
+                "screen_numpy_min": lambda k: screen.closest(*at(k)),
                 "brute_cpp_min": lambda k, b=bf: b.min_distance(*at(k)),
                 "broadphase_min": lambda k, b=bp: b.min_distance(*at(k)),
                 "screen_within": lambda k: screen.compute(*at(k), WITHIN),
@@ -185,35 +222,38 @@ def bench_screen(sizes: Sequence[int], reps: int, n_states: int = 40) -> list[di
             warmup=3,
             seed=3,
         )
-        err = np.abs(np.array(d_s) - np.array(d_b))
+        err = np.abs(np.array(d_c) - np.array(d_b))
+        err_numpy = np.abs(np.array(d_s) - np.array(d_b))
+        med = {name: v["median_us"] for name, v in st.items()}
         rows.append(
             {
                 "n_obstacles": n,
                 "n_pairs": bf.n_pairs,
                 "states": m,
                 "min_distance_m": {
-                    "screen": float(min(d_s)),
+                    "screen": float(min(d_c)),
+                    "screen_numpy": float(min(d_s)),
                     "brute_force": float(min(d_b)),
                     "broadphase": float(min(d_bp)),
                 },
                 "max_abs_error_screen_vs_brute_m": float(err.max()),
+                "max_abs_error_screen_numpy_vs_brute_m": float(err_numpy.max()),
                 "broadphase_correct": bool(np.all(np.abs(np.array(d_bp) - d_b) < 1e-9)),
                 "narrow_calls": {
-                    "screen_min": int(max(calls)),
+                    "screen_min": int(max(calls_c)),
+                    "screen_numpy_min": int(max(calls)),
                     "screen_within": int(max(calls_w)),
                     "brute": bf.n_pairs,
                 },
                 "pairs_within": {"screen": n_in_s, "brute_force": n_in_b},
                 "timing": st,
                 "speedup": {
-                    "screen_vs_brute_cpp_min": st["brute_cpp_min"]["median_us"]
-                    / st["screen_min"]["median_us"],
-                    "screen_vs_broadphase_min": st["broadphase_min"]["median_us"]
-                    / st["screen_min"]["median_us"],
-                    "screen_within_vs_brute_cpp": st["brute_cpp_min"]["median_us"]
-                    / st["screen_within"]["median_us"],
+                    "screen_vs_brute_cpp_min": med["brute_cpp_min"] / med["screen_min"],
+                    "screen_numpy_vs_brute_cpp_min": med["brute_cpp_min"] / med["screen_numpy_min"],
+                    "screen_vs_broadphase_min": med["broadphase_min"] / med["screen_min"],
+                    "screen_within_vs_brute_cpp": med["brute_cpp_min"] / med["screen_within"],
                 },
-                "call_reduction_min": bf.n_pairs / max(max(calls), 1),
+                "call_reduction_min": bf.n_pairs / max(max(calls_c), 1),
             }
         )
     return rows
