@@ -609,7 +609,9 @@ def limit_acceleration(
     \ge \varepsilon_j / |u_{t,j}|`: a residual :math:`|u_{t,j}| \le \varepsilon_j` does
     not limit at all, and :math:`s_t` is continuous in :math:`u_t` (Lipschitz
     :math:`\le 1/\varepsilon_j` there), at the price of a change that may exceed
-    :math:`\delta_j` by :math:`\varepsilon_j` at most.
+    :math:`\delta_j` by :math:`\varepsilon_j` at most. (Not continuous: the early exit. Just
+    above :math:`|u| \le \delta`, :math:`s_a < 1` can cut a :math:`u_a` whose entries exceed
+    :math:`\delta` although those of :math:`u` do not.)
 
     Args:
         dq: desired joint velocity, shape (nv,) [rad/s].
