@@ -263,7 +263,8 @@ struct AvoidanceData {
   Mat eye, P, PN;
   Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, dq_safe, coef, qbuf, e_task;
   // acceleration limits (solver.limit_acceleration): the damped row projector of the
-  // avoidance rows, its V_r diag(f) scratch, the change u and its parts, delta, delta + eps
+  // avoidance rows and the V_r diag(f) scratch of every damped_row_projector; the change u
+  // and its parts, delta, delta + eps
   Mat keep, keep_scratch;
   Vec u, u_a, u_t, delta, limit;
   // filtered obstacle velocities of the step (SolverState.obstacle_velocity) and the
@@ -870,7 +871,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
             internal::damped_inverse_apply(Nw, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
                                            ad.svd_pool, ad.coef, ad.dq_avoid);
             internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
-                                           ad.svd_pool, ad.coef, ad.PN);
+                                           ad.svd_pool, ad.coef, ad.PN, &ad.keep_scratch);
             ad.PN = ad.eye - ad.PN;
             internal::safety_task(ad, xdot, o);
             ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
