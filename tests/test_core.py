@@ -378,6 +378,80 @@ def test_whole_run_brakes_at_the_position_limits_like_the_controller(panda, monk
     assert np.abs(unbraked.series["dq"] - a.series["dq"]).max() > 1e-3  # braking did act
 
 
+def test_acceleration_limit_where_a_row_moves_one_joint_alone(r3, monkeypatch):
+    """The round-off case in real steps: a pair on the 3R's first link has the row (x, 0, 0).
+
+    With a second pair the rows' projector (from an SVD) reproduces e_0 only to round-off, so
+    u_t[0] is a ~1e-17 residual where it is exactly 0 in exact arithmetic; the avoidance part
+    saturates joint 0 (its limit is the smallest). Reference: the velocity without the
+    limit, then :func:`limit_acceleration` with the exact projector e_0 e_0^T + w w^T.
+    """
+    import functools
+
+    import pinavoid.solver as solver_module
+    from pinavoid.solver import limit_acceleration
+
+    rng = np.random.default_rng(7)
+    data = r3.model.createData()
+    checked = flipped = 0
+    for _ in range(100):
+        acc = np.array([rng.uniform(0.5, 3.0), 50.0, 50.0])
+        o = SolverOptions(max_joint_acceleration=tuple(acc.tolist()), d1=0.08, d2=0.04)
+        py = AvoidanceSolver(r3, "planar", o, backend="python")
+        co = AvoidanceSolver(r3, "planar", o)
+        free = AvoidanceSolver(r3, "planar", o.replace(max_joint_acceleration=None))
+        q = rng.uniform(-2.0, 2.0, 3)
+        pin.forwardKinematics(r3.model, data, q)
+        pin.updateFramePlacements(r3.model, data)
+        obs = []
+        # one sphere 2-35 mm from the base half of link 1, one from the outer half of link 3
+        for cap, end in ((r3.capsules[0], -1.0), (r3.capsules[2], 1.0)):
+            M = data.oMi[cap.joint_id] * pin.SE3(cap.rotation_in_joint, cap.center_in_joint)
+            side = np.cross(M.rotation[:, 2], [0.0, 0.0, 1.0])
+            side *= rng.choice([-1.0, 1.0]) / np.linalg.norm(side)
+            gap = cap.radius + 0.03 + rng.uniform(0.002, 0.035)
+            along = M.rotation[:, 2] * end * rng.uniform(0.3, 0.9) * cap.half_length
+            obs.append(Sphere(center=M.translation + gap * side + along, radius=0.03))
+        xd = rng.normal(size=2) * 0.2
+        state = py.step(q, xd, obs, 0.0).diagnostics.state._replace(dq=rng.normal(size=3) * 0.3)
+        a = py.step(q, xd, obs, 0.01, state)
+        pairs = py.screen.compute(py.data, as_obstacle_set(obs), 0.01, o.d1).pairs
+        # both pairs inside d2 (row weights 1) and well-conditioned rows (damping factors 1)
+        if len(pairs) != 2 or max(p.distance for p in pairs) >= o.d2:
+            continue
+        N = np.array([py.normal_row(p) for p in pairs])
+        if {p.link_index for p in pairs} != {0, 2}:
+            continue
+        if np.linalg.svd(N, compute_uv=False)[-1] < o.ns_sigma0:
+            continue
+        r1 = N[[p.link_index for p in pairs].index(0)]
+        assert np.all(r1[1:] == 0.0)  # the first link's row moves joint 0 alone
+        w = N[[p.link_index for p in pairs].index(2)].copy()
+        w[0] = 0.0
+        exact = np.outer(np.eye(3)[0], np.eye(3)[0]) + np.outer(w, w) / (w @ w)
+        want = free.step(q, xd, obs, 0.01, state).dq
+        ref, _, _ = limit_acceleration(want, state.dq, acc * 0.01, exact)
+        ref = np.clip(ref, -py.velocity_limits, py.velocity_limits)
+        b = co.step(q, xd, obs, 0.01, state)
+        np.testing.assert_allclose(a.dq, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.dq, ref, rtol=0, atol=1e-12)
+        # the exact rule on the exact projector: the slack moves the result by ~1e-12 / s_t
+        exact_rule, _, _ = limit_acceleration(want, state.dq, acc * 0.01, exact, slack=0.0)
+        exact_rule = np.clip(exact_rule, -py.velocity_limits, py.velocity_limits)
+        np.testing.assert_allclose(a.dq, exact_rule, rtol=0, atol=1e-9)
+        checked += 1
+        # the rule without the slack, on the SVD projector: the task part dropped on round-off
+        with monkeypatch.context() as m:
+            m.setattr(
+                solver_module,
+                "limit_acceleration",
+                functools.partial(limit_acceleration, slack=0.0),
+            )
+            old = py.step(q, xd, obs, 0.01, state)
+        flipped += bool(np.abs(old.dq - ref).max() > 1e-3)
+    assert checked >= 30 and flipped >= 5, (checked, flipped)
+
+
 # ---------------------------------------------------------------- the screen alone
 def _brute_distances(robot, data, obs: ObstacleSet, t: float) -> list:
     """Coal's distance of every link-obstacle pair, sorted: [(distance, link, obstacle)]."""
