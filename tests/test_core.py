@@ -55,8 +55,7 @@ def _scenario_options() -> dict[str, SolverOptions]:
 
 
 #: The paper's law (step gains, closest pair, hard safety switch, unfiltered feed-forward),
-#: with every option of it; acceleration limits run the Python step (see
-#: ``pinavoid._core.step.unsupported``).
+#: with every option of it.
 CORE_LAW = SolverOptions(**PAPER_LAW, self_collision=False)
 #: The continuous default law (multi="blend", priority="blend", the feed-forward filter).
 BLEND_LAW = SolverOptions(self_collision=False)
@@ -99,6 +98,13 @@ BLEND_VARIATIONS = {
     "blend_safety_switch": {"safety_distance": 0.015, "priority": "switch"},
     "blend_no_filter": {"feedforward_time_constant": 0.0},
     "blend_joint_limits": {"joint_limit_margin": 0.4, "safety_distance": 0.005},
+    # acceleration limits (random per joint in _assert_same), with and without speed limits
+    "blend_accel": {"max_joint_acceleration": 5.0},
+    "blend_accel_speed": {"max_joint_acceleration": 5.0, "max_joint_speed": 0.4},
+    "blend_accel_safety": {"max_joint_acceleration": 5.0, "safety_distance": 0.015},
+    "paper_accel": {**PAPER_LAW, "max_joint_acceleration": 5.0, "multi": "all"},
+    "paper_accel_safety": {**PAPER_LAW, "max_joint_acceleration": 5.0, "safety_distance": 0.01},
+    "dls_accel": {"method": "dls", "max_joint_acceleration": 5.0},
 }
 # self-collision rows (on where the robot has an SRDF or > 3 moving links), with a wide d1 so
 # that random configurations bring self pairs within range
@@ -178,6 +184,10 @@ def _assert_same_state(a, b):
 
 
 def _assert_same(robot, task, options, rng, n_states=25):
+    if options.max_joint_acceleration is not None:
+        # random per-joint limits [rad/s^2]: from far below to above the velocity changes
+        acc = np.exp(rng.uniform(np.log(0.5), np.log(50.0), robot.nv))
+        options = options.replace(max_joint_acceleration=tuple(acc.tolist()))
     if options.self_collision and not AvoidanceSolver(robot, task, options).self_collision:
         options = options.replace(self_collision=None)  # no pairs on this robot (the 3R)
     py = AvoidanceSolver(robot, task, options, backend="python")
@@ -204,7 +214,10 @@ def _assert_same(robot, task, options, rng, n_states=25):
             # and the filter's memory differs from the sensed velocity (an obstacle that
             # changed speed): the filter moves it dt / (tau + dt) of the way
             ov = p0.obstacle_velocity + rng.normal(size=np.shape(p0.obstacle_velocity)) * 0.2
-            state = p0._replace(dq=p0.dq * 0.5, obstacle_velocity=ov)
+            dq_prev = p0.dq * 0.5
+            if options.max_joint_acceleration is not None:  # a random previous velocity
+                dq_prev = dq_prev + rng.normal(size=dq_prev.size) * rng.uniform(0.0, 0.5)
+            state = p0._replace(dq=dq_prev, obstacle_velocity=ov)
             if len(obs) and rng.random() < 0.3:  # a state from another obstacle list
                 state = state._replace(obstacle_velocity=np.zeros((0, 3)))
         a, b = py.step(q, xdot, obs, t, state), co.step(q, xdot, obs, t, state)
@@ -222,10 +235,14 @@ def _assert_same(robot, task, options, rng, n_states=25):
             "clearance",
             "scale",
             "safety_weight",
+            "accel_scale",
         ):
             x, y = getattr(da, name), getattr(db, name)
-            tol = (rel if name == "scale" else 1e-12) * max(1.0, abs(x))  # scale: from dq
+            # scale and accel_scale: from dq (its tolerance)
+            tol = (rel if name in ("scale", "accel_scale") else 1e-12) * max(1.0, abs(x))
             assert x == y or abs(x - y) <= tol, (name, x, y)
+        if da.accel_scale < 1.0:
+            modes.add("accel")  # the acceleration limit cut the task part of the change
         assert math.isnan(da.self_clearance) == math.isnan(db.self_clearance)
         if not math.isnan(da.self_clearance):  # the exact minimum over every self pair
             x, y = da.self_clearance, db.self_clearance
@@ -274,6 +291,8 @@ def test_backends_agree_on_random_states(robot_name, name, r3, panda, xarm7):
         modes |= _assert_same(robot, task, options, rng)
     if options.avoids:  # the random obstacles do reach the avoidance branch
         assert modes & {"avoiding", "safety"}
+    if options.max_joint_acceleration is not None:  # and the acceleration limit bites
+        assert "accel" in modes
     if name in SELF_VARIATIONS and robot_name != "planar_3r":
         assert "self" in modes  # and the self rows are exercised
 
@@ -314,11 +333,8 @@ def test_whole_runs_agree(path, variant):
     q0 = sc.initial_q(robot)
     o = sc.variants[variant]
     if AvoidanceSolver(robot, sc.task.kind, o).backend != "core":
-        # acceleration limits run the Python step on both backends
-        assert not _core_runs(o) or robot.nq != robot.nv
-        pytest.skip(
-            "max_joint_acceleration runs the Python step (see test_what_the_core_does_not_run)"
-        )
+        assert robot.nq != robot.nv  # the only robots the core does not run
+        pytest.skip("this robot runs the Python step")
     a = simulate(robot, sc.task, q0, sc.obstacles, o, backend="python")
     b = simulate(robot, sc.task, q0, sc.obstacles, o, backend="core")
     dq = np.abs(a.q - b.q).max(axis=1)
@@ -340,23 +356,175 @@ def test_whole_runs_agree(path, variant):
             np.testing.assert_allclose(y, x, rtol=0, atol=1e-9, err_msg=name)
 
 
+@pytest.mark.slow
+def test_whole_run_brakes_at_the_position_limits_like_the_controller(panda, monkeypatch):
+    """Acceleration limits in the C++ loop: the braking bound and the executed velocity.
+
+    The reference runs out of reach, so the arm stretches until joint 2 sits on its limit:
+    the Python loop's braking bound (``Controller._braked``) changes this run, and the C++
+    loop must record the same series.
+    """
+    from pinavoid import controller
+    from pinavoid.simulate import Task
+
+    task = Task("position", velocity=[0.8, 0.0, -0.6], duration=3.0, dt=5e-3)
+    o = SolverOptions(max_joint_acceleration=[15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+    a = simulate(panda, task, panda.q0, [], o, backend="python")
+    b = simulate(panda, task, panda.q0, [], o, backend="core")
+    for name in ("q", "dq", "sigma_min", "mode"):
+        np.testing.assert_allclose(b.series[name], a.series[name], rtol=0, atol=1e-9, err_msg=name)
+    monkeypatch.setattr(controller.Controller, "_braked", lambda self, q, dq: dq)
+    unbraked = simulate(panda, task, panda.q0, [], o, backend="python")
+    assert np.abs(unbraked.series["dq"] - a.series["dq"]).max() > 1e-3  # braking did act
+
+
+def test_acceleration_limit_where_a_row_moves_one_joint_alone(r3, monkeypatch):
+    """The round-off case in real steps: a pair on the 3R's first link has the row (x, 0, 0).
+
+    With a second pair the rows' projector (from an SVD) reproduces e_0 only to round-off, so
+    u_t[0] is a ~1e-17 residual where it is exactly 0 in exact arithmetic; the avoidance part
+    saturates joint 0 (its limit is the smallest). Reference: the velocity without the
+    limit, then :func:`limit_acceleration` with the exact projector e_0 e_0^T + w w^T.
+    """
+    import functools
+
+    import pinavoid.solver as solver_module
+    from pinavoid.solver import limit_acceleration
+
+    rng = np.random.default_rng(7)
+    data = r3.model.createData()
+    checked = flipped = 0
+    for _ in range(100):
+        acc = np.array([rng.uniform(0.5, 3.0), 50.0, 50.0])
+        o = SolverOptions(max_joint_acceleration=tuple(acc.tolist()), d1=0.08, d2=0.04)
+        py = AvoidanceSolver(r3, "planar", o, backend="python")
+        co = AvoidanceSolver(r3, "planar", o)
+        free = AvoidanceSolver(r3, "planar", o.replace(max_joint_acceleration=None))
+        q = rng.uniform(-2.0, 2.0, 3)
+        pin.forwardKinematics(r3.model, data, q)
+        pin.updateFramePlacements(r3.model, data)
+        obs = []
+        # one sphere 2-35 mm from the base half of link 1, one from the outer half of link 3
+        for cap, end in ((r3.capsules[0], -1.0), (r3.capsules[2], 1.0)):
+            M = data.oMi[cap.joint_id] * pin.SE3(cap.rotation_in_joint, cap.center_in_joint)
+            side = np.cross(M.rotation[:, 2], [0.0, 0.0, 1.0])
+            side *= rng.choice([-1.0, 1.0]) / np.linalg.norm(side)
+            gap = cap.radius + 0.03 + rng.uniform(0.002, 0.035)
+            along = M.rotation[:, 2] * end * rng.uniform(0.3, 0.9) * cap.half_length
+            obs.append(Sphere(center=M.translation + gap * side + along, radius=0.03))
+        xd = rng.normal(size=2) * 0.2
+        state = py.step(q, xd, obs, 0.0).diagnostics.state._replace(dq=rng.normal(size=3) * 0.3)
+        a = py.step(q, xd, obs, 0.01, state)
+        pairs = py.screen.compute(py.data, as_obstacle_set(obs), 0.01, o.d1).pairs
+        # both pairs inside d2 (row weights 1) and well-conditioned rows (damping factors 1)
+        if len(pairs) != 2 or max(p.distance for p in pairs) >= o.d2:
+            continue
+        N = np.array([py.normal_row(p) for p in pairs])
+        if {p.link_index for p in pairs} != {0, 2}:
+            continue
+        if np.linalg.svd(N, compute_uv=False)[-1] < o.ns_sigma0:
+            continue
+        r1 = N[[p.link_index for p in pairs].index(0)]
+        assert np.all(r1[1:] == 0.0)  # the first link's row moves joint 0 alone
+        w = N[[p.link_index for p in pairs].index(2)].copy()
+        w[0] = 0.0
+        exact = np.outer(np.eye(3)[0], np.eye(3)[0]) + np.outer(w, w) / (w @ w)
+        want = free.step(q, xd, obs, 0.01, state).dq
+        ref, _, _ = limit_acceleration(want, state.dq, acc * 0.01, exact)
+        ref = np.clip(ref, -py.velocity_limits, py.velocity_limits)
+        b = co.step(q, xd, obs, 0.01, state)
+        np.testing.assert_allclose(a.dq, ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.dq, ref, rtol=0, atol=1e-12)
+        # the exact rule on the exact projector: the slack moves the result by ~1e-12 / s_t
+        exact_rule, _, _ = limit_acceleration(want, state.dq, acc * 0.01, exact, slack=0.0)
+        exact_rule = np.clip(exact_rule, -py.velocity_limits, py.velocity_limits)
+        np.testing.assert_allclose(a.dq, exact_rule, rtol=0, atol=1e-9)
+        checked += 1
+        # the rule without the slack, on the SVD projector: the task part dropped on round-off
+        with monkeypatch.context() as m:
+            m.setattr(
+                solver_module,
+                "limit_acceleration",
+                functools.partial(limit_acceleration, slack=0.0),
+            )
+            old = py.step(q, xd, obs, 0.01, state)
+        flipped += bool(np.abs(old.dq - ref).max() > 1e-3)
+    assert checked >= 30 and flipped >= 5, (checked, flipped)
+
+
+# ---------------------------------------------------------------- the screen alone
+def _brute_distances(robot, data, obs: ObstacleSet, t: float) -> list:
+    """Coal's distance of every link-obstacle pair, sorted: [(distance, link, obstacle)]."""
+    import coal
+
+    req = coal.DistanceRequest()
+    out = []
+    pos = obs.positions(t)
+    for li, cap in enumerate(robot.capsules):
+        M = data.oMi[cap.joint_id] * pin.SE3(cap.rotation_in_joint, cap.center_in_joint)
+        g = coal.Capsule(cap.radius, 2.0 * cap.half_length)
+        T1 = coal.Transform3s(M.rotation, M.translation)
+        for k, (geom, R) in enumerate(zip(obs.geometries, obs.rotations, strict=True)):
+            res = coal.DistanceResult()
+            out.append((coal.distance(g, T1, geom, coal.Transform3s(R, pos[k]), req, res), li, k))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
+def test_min_distance_is_the_brute_force_minimum(robot_name, r3, panda, xarm7):
+    """``Core.min_distance``: the exact minimum over every pair, with far obstacles pruned."""
+    robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
+    rng = np.random.default_rng(zlib.crc32(robot_name.encode()))
+    solver = AvoidanceSolver(robot, "position" if robot_name != "planar_3r" else "planar")
+    lo, hi = robot.position_limits
+    data = robot.model.createData()
+    pruned = 0
+    for i in range(40):
+        q = rng.uniform(lo, hi)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacements(robot.model, data)
+        near = _random_obstacles(robot, data, rng, n_max=4)
+        far = [
+            Sphere(center=rng.normal(size=3) * 1.5, radius=float(rng.uniform(0.01, 0.1)))
+            for _ in range(int(rng.integers(0, 30)))
+        ]
+        obs = ObstacleSet(near + far if i % 2 else far + near)
+        t = float(rng.uniform(0.0, 1.0))
+        got = solver._core.min_distance(q, obs, t)
+        every = _brute_distances(robot, data, obs, t)
+        if not every:
+            assert got == (math.inf, -1, -1)
+            continue
+        ref = every[0]
+        tol = 1e-9 if ref[0] < 0.0 else 1e-12  # EPA in penetration: see _tolerance
+        assert abs(got[0] - ref[0]) <= tol, (got, ref)
+        if len(every) == 1 or every[1][0] - ref[0] > tol:  # no tie: the same pair
+            assert got[1:] == ref[1:], (got, ref)
+        n_pairs = len(robot.capsules) * len(obs)
+        assert 1 <= solver._core.core.n_narrow <= n_pairs
+        pruned += solver._core.core.n_narrow < n_pairs
+    assert pruned > 20  # the bounds do skip Coal calls
+    with pytest.raises(ValueError, match="finite"):
+        solver._core.core.min_distance(np.full(robot.nq, np.nan), obs.positions(0.0))
+
+
 # ---------------------------------------------------------------- selection and errors
-def test_what_the_core_does_not_run_falls_back_to_the_python_step_and_says_why(panda, r3):
-    """Acceleration limits are not in the core: the Python step runs them, and says why."""
+def test_every_scenario_law_runs_in_the_core(panda, r3):
+    """Every option set of the shipped scenarios, the defaults, and acceleration limits."""
     from pinavoid._core.step import unsupported
 
-    for name, o in PYTHON_ONLY_OPTIONS.items():
-        assert unsupported(o, None), name
-    # the continuous default law runs in the core
+    assert not PYTHON_ONLY_OPTIONS, list(PYTHON_ONLY_OPTIONS)
+    assert any(o.max_joint_acceleration is not None for o in SCENARIO_OPTIONS.values())
     assert AvoidanceSolver(r3, "planar").backend == "core"
     assert AvoidanceSolver(panda, "position", BLEND_LAW).backend == "core"
     # the panda (an SRDF, 8 capsules) gets self-collision rows by default, in the core
     s = AvoidanceSolver(panda, "pose")
     assert s.self_collision and s.backend == "core", s.fallback_reason
     for base in (CORE_LAW, BLEND_LAW):
-        s = AvoidanceSolver(panda, "position", base.replace(max_joint_acceleration=10.0))
-        assert s.backend == "python" and "max_joint_acceleration" in s.fallback_reason
-    assert AvoidanceSolver(panda, "position", CORE_LAW).backend == "core"
+        o = base.replace(max_joint_acceleration=10.0)
+        assert unsupported(o, panda) is None
+        s = AvoidanceSolver(panda, "position", o)
+        assert s.backend == "core" and s.fallback_reason is None
 
 
 def test_unsupported_options_run_the_python_step(panda, monkeypatch):

@@ -90,6 +90,11 @@ struct AvoidanceModel {
   Vec velocity_limits;  // (nv,), +inf where none
   bool has_velocity_limits = false;
   Vec q_lower, q_upper;  // (nv,) position limits (joint-limit push)
+  // joint acceleration limits [rad/s^2] (solver.acceleration_limits), size 0: none, and
+  // limit_acceleration's relative slack rho (solver.ACCELERATION_SLACK)
+  Vec acceleration_limits;
+  double acceleration_slack = 0.0;
+  bool limits_acceleration() const { return acceleration_limits.size() > 0; }
   Options options;
   // self-collision (selfcollision.SelfCollisionScreen): its capsules (the link capsules,
   // then the world-fixed ones, joint 0) and the checked pairs (capsule indices, a < b)
@@ -127,7 +132,7 @@ enum Diag : int {
   kHasClosest, kDistance, kLinkIndex, kJointId, kObstacleIndex,
   kPointLink = 14, kPointLinkLocal = 17, kPointObstacle = 20, kNormal = 23,
   kObstacleVelocity = 26, kNarrowPhase = 29, kSafetyWeight = 30, kSelfClearance = 31,
-  kNonfinite = 32, kDiagSize = 33
+  kNonfinite = 32, kAccelScale = 33, kDiagSize = 34
 };
 enum Mode : int { kTracking = 0, kAvoiding = 1, kSafety = 2, kPlain = 3 };
 
@@ -221,7 +226,9 @@ struct AvoidanceData {
         svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
         svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
         dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
-        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim) {
+        dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim),
+        keep(am.nv, am.nv), keep_scratch(am.nv, am.nv), u(am.nv), u_a(am.nv), u_t(am.nv),
+        delta(am.nv), limit(am.nv) {
     const Index k = std::min<Index>(am.task_dim, am.nv);
     S.resize(k); f.resize(k); finv.resize(k); utx.resize(k);
     centers.resize(am.capsules.size());
@@ -242,6 +249,9 @@ struct AvoidanceData {
     demand.resize(n_pairs);
     target.resize(n_pairs); weight.resize(n_pairs); e.resize(n_pairs); ref.resize(n_pairs);
     order.reserve(n_pairs);
+    const size_t n_link_pairs = am.capsules.size() * static_cast<size_t>(n_obstacles);
+    screen_bounds.reserve(n_link_pairs);
+    screen_order.reserve(n_link_pairs);
     vel_ff.resize(n_obstacles, 3);
     vel_prev.resize(n_obstacles, 3);
   }
@@ -252,6 +262,11 @@ struct AvoidanceData {
   Vec S, f, finv, utx;
   Mat eye, P, PN;
   Vec dq_task, dq, tmp, v_lim, h, dq_avoid, dq_t, dq_safe, coef, qbuf, e_task;
+  // acceleration limits (solver.limit_acceleration): the damped row projector of the
+  // avoidance rows and the V_r diag(f) scratch of every damped_row_projector; the change u
+  // and its parts, delta, delta + eps
+  Mat keep, keep_scratch;
+  Vec u, u_a, u_t, delta, limit;
   // filtered obstacle velocities of the step (SolverState.obstacle_velocity) and the
   // previous step's (the run loop's state); has_vel_ff: the state carries them
   Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> vel_ff, vel_prev;
@@ -266,6 +281,9 @@ struct AvoidanceData {
   std::vector<double> self_lb;
   std::vector<int> self_order;
   std::vector<SelfHit> self_hits;
+  // internal::closest_any: the lower bound of every link-obstacle pair and the order
+  std::vector<double> screen_bounds;
+  std::vector<int> screen_order;
   Mat N, M, Nw;
   Vec target, weight, e, ref, demand;
   coal::DistanceRequest request;
@@ -277,6 +295,8 @@ struct AvoidanceData {
 };
 
 // ------------------------------------------------------------------ internals
+using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>;
+
 namespace internal {
 
 /// M^+_lambda e with singular-value-wise damping (solver.damped_inverse_apply) into x;
@@ -312,9 +332,11 @@ double damped_inverse_apply(const Eigen::MatrixBase<MatM>& M, const Eigen::Matri
 }
 
 /// The damped projector onto the row space of M (solver.damped_row_projector) into out.
+/// `scratch` (n x n, optional) holds V_r diag(f), so that the product allocates nothing.
 template <typename MatM>
 void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, double c0,
-                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out) {
+                          DampingLaw law, SvdPool& pool, Vec& coef, Mat& out,
+                          Mat* scratch = nullptr) {
   const auto& svd = pool.compute(M);
   const auto& S = svd.singularValues();
   const Index r = S.size();
@@ -324,7 +346,48 @@ void damped_row_projector(const Eigen::MatrixBase<MatM>& M, double sigma0, doubl
     f[i] = s > 0.0 ? s * s / (s * s + damping(s, sigma0, c0, law)) : 0.0;
   }
   const auto Vr = svd.matrixV().leftCols(r);
-  out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+  if (scratch) {
+    auto VF = scratch->leftCols(r);
+    VF.noalias() = Vr * f.asDiagonal();
+    out.noalias() = VF * Vr.transpose();
+  } else {
+    out.noalias() = Vr * f.asDiagonal() * Vr.transpose();
+  }
+}
+
+/// solver.limit_acceleration on ad.dq (the change from prev_dq bounded by ad.delta, the
+/// avoidance part ad.keep * u first when `have_keep`); returns the task scale s_t.
+inline double limit_acceleration(AvoidanceData& ad, const Eigen::Ref<const Vec>& prev_dq,
+                                 bool have_keep, double slack) {
+  ad.u = ad.dq - prev_dq;
+  if (!(ad.u.cwiseAbs().array() > ad.delta.array()).any()) return 1.0;
+  if (have_keep)
+    ad.u_a.noalias() = ad.keep * ad.u;
+  else
+    ad.u_a.setZero();
+  ad.u_t = ad.u - ad.u_a;
+  const Index n = ad.u.size();
+  bool big = false;
+  double ratio = std::numeric_limits<double>::infinity();
+  for (Index j = 0; j < n; ++j) {
+    if (std::abs(ad.u_a[j]) > 0.0) {
+      big = true;
+      ratio = std::min(ratio, ad.delta[j] / std::abs(ad.u_a[j]));
+    }
+  }
+  const double s_a = big ? std::min(1.0, ratio) : 1.0;
+  ad.u_a *= s_a;  // the base s_a u_a
+  const double u_max = ad.u.cwiseAbs().maxCoeff();
+  ad.limit = ad.delta + slack * (u_max + ad.delta.array()).matrix();  // delta + epsilon
+  double s_t = 1.0;
+  for (Index j = 0; j < n; ++j) {
+    const double ut = ad.u_t[j];
+    if (ut == 0.0) continue;
+    const double bound = ut > 0.0 ? ad.limit[j] - ad.u_a[j] : -ad.limit[j] - ad.u_a[j];
+    s_t = std::min(s_t, std::max(bound / ut, 0.0));
+  }
+  ad.dq = prev_dq + ad.u_a + s_t * ad.u_t;
+  return s_t;
 }
 
 /// The task in P_N (ad.PN) after the avoidance velocity ad.dq_avoid, into ad.dq_safe:
@@ -502,16 +565,73 @@ inline void record(const AvoidanceData& ad, int l, int k, double d, const coal::
   p.normal = n;
 }
 
+/// The closest pair over every link and obstacle, exact (DistanceScreen.closest): Coal is
+/// called in the order of the point-to-segment lower bounds until the next bound exceeds the
+/// best distance found.  Needs the capsule frames of the state in ad.centers / ad.rotations;
+/// allocates nothing after AvoidanceData::reserve for this obstacle count (the bounds and
+/// the order are sorted in ad's buffers, ties by index: the order of a stable sort).
+inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obstacles& obs,
+                        const PosRef& pos, Pair& out) {
+  const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
+  if (L == 0 || K == 0) return false;
+  std::vector<double>& bounds = ad.screen_bounds;
+  std::vector<int>& order = ad.screen_order;
+  bounds.resize(static_cast<size_t>(L) * K);
+  for (int l = 0; l < L; ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    for (int k = 0; k < K; ++k) {
+      const Vec3 ol = ad.rotations[l].transpose() * (pos.row(k).transpose() - ad.centers[l]);
+      const double dz = std::max(std::abs(ol[2]) - c.half_length, 0.0);
+      bounds[l * K + k] =
+          std::sqrt(dz * dz + ol[0] * ol[0] + ol[1] * ol[1]) - c.radius - obs.bounding_radii[k];
+    }
+  }
+  const int first = static_cast<int>(std::min_element(bounds.begin(), bounds.end()) - bounds.begin());
+  double best_d = query(am, ad, obs, first / K, first % K, pos, ad.best);
+  int best = first;
+  order.clear();
+  for (int i = 0; i < L * K; ++i)
+    if (bounds[i] <= best_d) order.push_back(i);
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return bounds[a] < bounds[b] || (bounds[a] == bounds[b] && a < b);
+  });
+  for (int idx : order) {
+    if (bounds[idx] > best_d) break;
+    if (idx == first) continue;
+    const double d = query(am, ad, obs, idx / K, idx % K, pos, ad.result);
+    if (d < best_d) {
+      best_d = d;
+      best = idx;
+      std::swap(ad.result, ad.best);
+    }
+  }
+  record(ad, best / K, best % K, best_d, ad.best, out);
+  return true;
+}
+
+/// The link capsules' world frames of the kinematics in `data` (data.oMi) into ad.
+inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
+                           const pinocchio::Data& data) {
+  for (size_t l = 0; l < am.capsules.size(); ++l) {
+    const LinkCapsule& c = am.capsules[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    ad.centers[l] += oMi.translation();
+  }
+}
+
+
 }  // namespace internal
 
 // ------------------------------------------------------------------ the step
-using PosRef = Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>;
 
 /// One solver step (AvoidanceSolver._step): joint velocity into dq_out, diagnostics into diag.
 ///
 /// The state: `prev_vel` (the previous step's filtered obstacle velocities, or 0 rows),
-/// `has_state` (a previous step exists) and `dt` (time since it); the step's filtered
-/// velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
+/// `has_state` (a previous step exists), `dt` (time since it) and `prev_dq` (its executed
+/// joint velocity, (nv,) when `has_state`; read only with acceleration limits); the step's
+/// filtered velocities are left in ad.vel_ff (ad.has_vel_ff: the state carries them).
 ///
 /// Computes the joint Jacobians and frame placements of q into `data`, the task Jacobian of
 /// the end-effector frame, its SVD and adaptive DLS (eq. 17), the link-frame screen and Coal's
@@ -524,7 +644,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
           AvoidanceData& ad, const Eigen::MatrixBase<ConfigVectorType>& q,
           const Eigen::MatrixBase<TaskVectorType>& xdot, const Obstacles& obs, const PosRef& pos,
           const PosRef& vel, const PosRef& prev_vel, bool has_state, double dt,
-          Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
+          const Eigen::Ref<const Vec>& prev_dq, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag) {
   const Options& o = am.options;
   const Index m = am.task_dim, n = am.nv;
   ad.n_narrow = 0;
@@ -570,6 +690,9 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   int mode = o.method == Method::Pinv ? kPlain : kTracking;
   int n_active = 0;
   double w_safe = 0.0;
+  // acceleration limits apply (solver._result): limits, a previous step, time has passed
+  const bool limit_acc = am.limits_acceleration() && has_state && dt > 0.0;
+  bool have_keep = false;  // ad.keep holds the damped row projector of the avoidance rows
   const Pair* closest = nullptr;
   ad.dq = ad.dq_task;
   ad.pairs.clear();
@@ -748,7 +871,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
             internal::damped_inverse_apply(Nw, e, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
                                            ad.svd_pool, ad.coef, ad.dq_avoid);
             internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
-                                           ad.svd_pool, ad.coef, ad.PN);
+                                           ad.svd_pool, ad.coef, ad.PN, &ad.keep_scratch);
             ad.PN = ad.eye - ad.PN;
             internal::safety_task(ad, xdot, o);
             ad.dq = (1.0 - w_safe) * ad.dq + w_safe * ad.dq_safe;
@@ -779,6 +902,16 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
             mode = kSafety;
           }
         }
+        if (limit_acc) {
+          // ---- the rows the acceleration limit keeps first (ctx.keep_rows): W N with
+          // W = sqrt(a_i / A) (blend), sqrt(a_i / a_max) (paper), and their damped projector
+          const double A = o.multi == Multi::Blend ? (o.gain_a > 0.0 ? o.gain_a : 1.0) : a_max;
+          auto Nw = ad.Nw.topRows(rows);
+          for (Index i = 0; i < rows; ++i) Nw.row(i) = N.row(i) * std::sqrt(ad.weight[i] / A);
+          internal::damped_row_projector(Nw, o.ns_sigma0, o.ns_c0, o.ns_damping_law,
+                                         ad.svd_pool, ad.coef, ad.keep, &ad.keep_scratch);
+          have_keep = true;
+        }
       }
     }
   }
@@ -793,6 +926,14 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
       ad.dq /= ratio;
       scale = 1.0 / ratio;
     }
+  }
+  // ---- acceleration limits (the avoidance part of the change first), then the speed limits
+  double s_t = 1.0;
+  if (limit_acc) {
+    ad.delta = am.acceleration_limits * dt;
+    s_t = internal::limit_acceleration(ad, prev_dq, have_keep, am.acceleration_slack);
+    if (am.has_velocity_limits)
+      ad.dq = ad.dq.cwiseMax(-am.velocity_limits).cwiseMin(am.velocity_limits);
   }
   dq_out = ad.dq;
 
@@ -812,6 +953,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
   diag[kSafetyWeight] = w_safe;
   diag[kSelfClearance] = self_clear;
   diag[kNonfinite] = nonfinite ? 1.0 : 0.0;
+  diag[kAccelScale] = s_t;
   if (closest) {
     const LinkCapsule& c = am.capsules[closest->link_index];
     diag[kDistance] = closest->distance;

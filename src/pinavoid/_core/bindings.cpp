@@ -154,6 +154,18 @@ class Core {
     ad_->reserve(am_, std::max<Index>(1, obs_.size()));
   }
 
+  /// Joint acceleration limits [rad/s^2], (nv,) (size 0: none), and limit_acceleration's
+  /// relative slack (solver.ACCELERATION_SLACK).
+  void set_acceleration_limits(const Vec& limits, double slack) {
+    if (limits.size() != 0 && limits.size() != am_.nv)
+      throw nb::value_error("acceleration limits must have size nv (or 0: none)");
+    if (limits.size() && !(limits.array() > 0.0).all())
+      throw nb::value_error("acceleration limits must be > 0");
+    if (!(slack >= 0.0)) throw nb::value_error("the slack must be >= 0");
+    am_.acceleration_limits = limits;
+    am_.acceleration_slack = slack;
+  }
+
   /// Obstacles: kind 0 sphere (radius), 1 capsule (radius, length), 2 box (size x, y, z).
   void set_obstacles(const Eigen::VectorXi& kinds, const Eigen::Ref<const RowX3>& params,
                      const Eigen::Ref<const RowX9>& rotations, const Vec& bounding_radii) {
@@ -177,18 +189,20 @@ class Core {
     ad_->reserve(am_, K);
   }
 
-  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t) and out
-  /// (vel_out, (3K,)): returns true when the step's state carries filtered velocities.
+  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t, prev_dq:
+  /// state.dq, (nv,), or (0,) without a state) and out (vel_out, (3K,)): returns true when
+  /// the step's state carries filtered velocities.
   bool step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
             const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
             const Eigen::Ref<const RowX3>& prev_vel, bool has_state, double dt,
-            Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
+            const Eigen::Ref<const Vec>& prev_dq, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag,
+            Eigen::Ref<Vec> vel_out) {
     if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
         diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
-        vel_out.size() != 3 * obs_.size())
+        vel_out.size() != 3 * obs_.size() || (has_state && prev_dq.size() != am_.nv))
       throw nb::value_error("step: wrong array sizes");
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, prev_vel, has_state, dt,
-                   dq_out, diag);
+                   prev_dq, dq_out, diag);
     return out_state(vel_out);
   }
 
@@ -205,7 +219,7 @@ class Core {
     if (!q.allFinite()) return 2;
     if (!xdot.allFinite()) return 3;
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
-                   dq_out, diag);
+                   ad_->u.head(0), dq_out, diag);
     return out_state(vel_out) ? 8 : 0;
   }
 
@@ -269,6 +283,27 @@ class Core {
                   });
   }
 
+  /// The exact minimum distance between the link capsules and the obstacles at `pos` (K, 3)
+  /// for q: the forward kinematics of q (joint placements, into the shared data), the
+  /// link-frame lower bounds, Coal in their order until the next bound exceeds the best
+  /// (internal::closest_any; no allocation after set_obstacles). Returns (distance [m],
+  /// link_index, obstacle_index), (inf, -1, -1) without capsules or obstacles.
+  nb::tuple min_distance(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
+    if (q.size() != model_.nq || pos.rows() != obs_.size())
+      throw nb::value_error("min_distance: q must have size nq and positions one row per obstacle");
+    if (!q.allFinite() || !pos.allFinite())
+      throw nb::value_error("min_distance: q and the positions must be finite");
+    pinocchio::forwardKinematics(model_, data_, q);
+    internal::capsule_frames(am_, *ad_, data_);
+    ad_->n_narrow = 0;
+    if (!internal::closest_any(am_, *ad_, obs_, pos, pair_))
+      return nb::make_tuple(std::numeric_limits<double>::infinity(), -1, -1);
+    return nb::make_tuple(pair_.distance, pair_.link_index, pair_.obstacle_index);
+  }
+
+  /// Coal calls of the last min_distance (or step).
+  int n_narrow() const { return ad_->n_narrow; }
+
   /// The step's filtered obstacle velocities into vel_out (3K,, row by row), if any.
   bool out_state(Eigen::Ref<Vec> vel_out) const {
     if (ad_->has_vel_ff)
@@ -286,6 +321,7 @@ class Core {
   AvoidanceModel am_;
   std::unique_ptr<AvoidanceData> ad_;
   Obstacles obs_;
+  Pair pair_;  // min_distance's result
 };
 
 }  // namespace pinavoid
@@ -306,14 +342,18 @@ NB_MODULE(_ext, m) {
            "velocity_limits"_a, "q_lower"_a, "q_upper"_a, "options"_a)
       .def("set_self_collision", &Core::set_self_collision, "joint_ids"_a, "rot_in_joint"_a,
            "center_in_joint"_a, "half_length"_a, "radius"_a, "pair_a"_a, "pair_b"_a)
+      .def("set_acceleration_limits", &Core::set_acceleration_limits, "limits"_a, "slack"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
-           "dt"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(), "vel_out"_a.noconvert())
+           "dt"_a, "prev_dq"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
+           "vel_out"_a.noconvert())
       .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
            "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
            "vel_out"_a.noconvert())
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
+      .def("min_distance", &Core::min_distance, "q"_a, "positions"_a)
+      .def_prop_ro("n_narrow", &Core::n_narrow)
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);
 }

@@ -16,12 +16,20 @@ import numpy as np
 
 from ..distance import PairDistance
 from ..obstacles import Box, Capsule, ObstacleSet, Sphere
-from ..solver import MODES, SolverOptions, SolverState, StepDiagnostics, StepResult
+from ..solver import (
+    ACCELERATION_SLACK,
+    MODES,
+    SolverOptions,
+    SolverState,
+    StepDiagnostics,
+    StepResult,
+)
 from . import DIAG_SIZE, Core
 
 __all__ = ["CoreStep", "unsupported"]
 
 _NO_VELOCITY = np.zeros((0, 3))
+_NO_DQ = np.zeros(0)
 _empty = np.empty
 _isfinite = math.isfinite
 #: ``tuple.__new__(Record, values)`` builds a NamedTuple record without running its Python
@@ -79,13 +87,13 @@ CORE_NUMBERS = (
 )  # fmt: skip
 CORE_OPTIONS = frozenset(
     (*CORE_CHOICES, *CORE_NUMBERS, "obstacle_feedforward", "safety_distance",
-     "joint_limit_margin", "max_joint_speed", "use_velocity_limits")
+     "joint_limit_margin", "max_joint_speed", "use_velocity_limits",
+     "max_joint_acceleration")
 )  # fmt: skip
-#: Options of the continuous law the core does not implement yet, with the value (as a
-#: predicate) under which the Python step does exactly what the core does: the paper's law.
-#: ``self_collision`` is decided by the solver (it knows whether there are pairs).
+#: Options the core does not read, with the value (as a predicate) under which the Python
+#: step does exactly what the core does. ``self_collision`` is decided by the solver (it
+#: knows whether there are pairs and hands them to the core).
 CORE_EQUIVALENT = {
-    "max_joint_acceleration": lambda o: o.max_joint_acceleration is None,
     "self_collision": lambda o: True,
 }
 
@@ -200,6 +208,10 @@ class CoreStep:
                 np.array([p.index_a for p in screen.pairs], dtype=np.int32),
                 np.array([p.index_b for p in screen.pairs], dtype=np.int32),
             )
+        if solver.acceleration_limits is not None:
+            self.core.set_acceleration_limits(
+                np.ascontiguousarray(solver.acceleration_limits, dtype=float), ACCELERATION_SLACK
+            )
         self.diag = np.zeros(DIAG_SIZE)
         self.run = self._run
         self._obstacles: tuple = ()
@@ -208,7 +220,7 @@ class CoreStep:
         # per-call lookups done once: the bound C++ methods, the link names
         self._step_checked = self.core.step_checked
         self._pair = self.diag[14:29].reshape(5, 3)  # the closest pair's vectors (a view)
-        self._head, self._tail = self.diag[:14], self.diag[30:33]  # the scalars read (views)
+        self._head, self._tail = self.diag[:14], self.diag[30:34]  # the scalars read (views)
         self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
         self._links = tuple(c.link for c in caps)
         # the core writes the step's filtered obstacle velocities here, (K, 3) and its flat
@@ -258,18 +270,19 @@ class CoreStep:
     ) -> StepResult:
         """The step on validated inputs (as ``AvoidanceSolver._step``).
 
-        ``state`` (the previous step's, or ``None``) passes its time and filtered obstacle
-        velocities to the core; the step's own are returned in ``diagnostics.state``.
+        ``state`` (the previous step's, or ``None``) passes its time, executed velocity and
+        filtered obstacle velocities to the core; the step's own are returned in ``diagnostics.state``.
         """
         pos, vel = self._place(obs, t)
         dq = _empty(self.nv)
         if state is None:
-            prev, has_state, dt = _NO_VELOCITY, False, 0.0
+            prev, has_state, dt, prev_dq = _NO_VELOCITY, False, 0.0, _NO_DQ
         else:
             prev = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
             has_state, dt = True, float(t) - float(state.t)
+            prev_dq = np.ascontiguousarray(state.dq, dtype=float)  # the velocity executed
         filtered = self.core.step(
-            q, xdot, pos, vel, prev, has_state, dt, dq, self.diag, self._vel_flat
+            q, xdot, pos, vel, prev, has_state, dt, prev_dq, dq, self.diag, self._vel_flat
         )
         return _record(StepResult, (dq, self.diagnostics(t, dq, 8 if filtered else 0)))
 
@@ -308,6 +321,25 @@ class CoreStep:
             return None
         return _record(StepResult, (dq, self.diagnostics(t, dq, status)))
 
+    def min_distance(self, q: np.ndarray, obs: ObstacleSet, t: float) -> tuple[float, int, int]:
+        """The exact minimum link-obstacle distance at ``q`` (the core's screen and Coal).
+
+        Writes the forward kinematics of ``q`` into the solver's ``data``. The core's
+        branch and bound (the link-frame lower bounds, Coal in their order), the same
+        result as :meth:`~pinavoid.distance.DistanceScreen.closest`.
+
+        Args:
+            q: configuration, shape (nq,), float64.
+            obs: the obstacles (handed to the core when their shapes change).
+            t: time [s] (places moving obstacles).
+
+        Returns:
+            ``(distance [m], link_index, obstacle_index)``; ``(inf, -1, -1)`` without
+            obstacles. ``self.core.n_narrow`` is the number of Coal calls it made.
+        """
+        pos, _ = self._place(obs, t)
+        return self.core.min_distance(q, pos)
+
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))
@@ -332,10 +364,10 @@ class CoreStep:
                  c[4]),
             )  # fmt: skip
         vel = self._vel.copy() if status & 8 else _NO_VELOCITY
-        safety_weight, self_clearance, nonfinite = self._tail.tolist()  # slots 30-32
+        safety_weight, self_clearance, nonfinite, accel_scale = self._tail.tolist()  # 30-33
         return _record(
             StepDiagnostics,
             (v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8],
-             self_clearance, nonfinite == 1.0, safety_weight, 1.0,
+             self_clearance, nonfinite == 1.0, safety_weight, accel_scale,
              _record(SolverState, (float(t), dq, vel))),
         )  # fmt: skip
