@@ -233,7 +233,11 @@ def test_acceleration_limits_bound_the_peer_velocity_change(panda, monkeypatch):
     opts = SolverOptions(max_joint_acceleration=50.0)
     rec = P.MinkMethod().run(_scene(panda, task), panda, opts)
     step = np.abs(np.diff(rec.dq[:-1], axis=0))
-    assert step.max() <= 50.0 * 1e-3 + 1e-12
+    # limit_acceleration's documented slack: delta + rho (max|u| + delta), |u| <= 2 max|big|
+    from pinavoid.solver import ACCELERATION_SLACK
+
+    delta = 50.0 * 1e-3
+    assert step.max() <= delta + ACCELERATION_SLACK * (2.0 * np.abs(big).max() + delta) + 1e-15
     assert step.max() > 0.9 * 50.0 * 1e-3  # the limit is what binds
     np.testing.assert_allclose(rec.dq[0], big, atol=1e-12)  # no history on the first tick
 

@@ -16,8 +16,9 @@ changing it changes every scene):
    end-effector pose at ``q0``: *hold* keeps :math:`x_0, R_0`; *reach* goes straight to
    :math:`x_0 + d\,u` over the reach time (waypoints) and holds it; *line* tracks
    :math:`x_0 + s\,u\,t`. Pose tasks hold :math:`R_0` throughout;
-4. the number of spheres, uniformly in ``obstacles.count`` (inclusive);
-5. per sphere: its radius, speed :math:`v` and start distance :math:`\rho`, then attempts
+4. the number of obstacles, uniformly in ``obstacles.count`` (inclusive);
+5. per obstacle: its radius (drawn for every shape, used by spheres and capsules), speed
+   :math:`v` and start distance :math:`\rho`, then attempts
    of: an aim capsule (uniformly among the capsules on ``obstacles.aim_joints``, by
    default the elbow, joints 3 .. nv-3: see :func:`aim_capsules`), an aim point :math:`a` uniform along that capsule's segment
    at ``q0``, a direction :math:`w` uniform on the sphere, a side direction
@@ -26,8 +27,22 @@ changing it changes every scene):
    :math:`h` uniform on the sphere (``aim = "arm"``: :math:`h = -w`). The centre starts at
    :math:`a + m p + \rho w` and moves at the constant velocity :math:`v h`: with
    ``"arm"`` along the line passing :math:`m` from the aim point, on past the arm. An
-   attempt whose sphere lies closer than ``obstacles.start_clearance`` to any capsule at
-   t = 0 is redrawn (from the same stream; at most :data:`MAX_ATTEMPTS` attempts).
+   attempt whose obstacle lies closer than ``obstacles.start_clearance`` to any capsule at
+   t = 0 (exact Coal distance of its shape) is redrawn (from the same stream; at most
+   :data:`MAX_ATTEMPTS` attempts).
+
+**Shapes** come from a second stream, the first child of the scene's seed sequence,
+``np.random.default_rng(np.random.SeedSequence([seed, i], spawn_key=(0,)))``
+(:func:`shape_rng`): per obstacle, in order, its shape uniformly from
+``obstacles.shapes``, then for a capsule its segment length :math:`\ell`
+(``obstacles.capsule_length``) and axis (uniform on the sphere), for a box its three edges
+(each from ``obstacles.box_size``) and its orientation (a normalised standard normal
+quaternion: uniform in SO(3)); a sphere draws nothing more. The shape is fixed before the
+attempts of step 5 and kept across them. The main stream above never depends on the
+shapes, so a sphere-only spec gives exactly the scenes it gave before shapes existed, and
+two specs that differ only in their shapes draw the same centres, speeds and headings
+(unless a start-clearance redraw differs). A capsule's centre is its segment's midpoint, a
+box's its centre; ``start_distance`` is measured to that centre.
 """
 
 from __future__ import annotations
@@ -40,13 +55,20 @@ import pinocchio as pin
 
 from ..distance import DistanceScreen
 from ..errors import PinavoidError, SweepError
-from ..obstacles import ObstacleSet, Sphere, obstacle_to_dict
+from ..obstacles import Box, Capsule, Obstacle, ObstacleSet, Sphere, obstacle_to_dict
 from ..robot import Robot, load_robot
 from ..simulate import Task
 from .spec import SweepSpec
 from .types import Scene
 
-__all__ = ["MAX_ATTEMPTS", "aim_capsules", "cached_robot", "make_scene", "scene_to_dict"]
+__all__ = [
+    "MAX_ATTEMPTS",
+    "aim_capsules",
+    "cached_robot",
+    "make_scene",
+    "scene_to_dict",
+    "shape_rng",
+]
 
 #: Attempts to place one sphere clear of the arm before the spec is declared unusable.
 MAX_ATTEMPTS = 1000
@@ -92,6 +114,55 @@ def _unit(rng: np.random.Generator) -> np.ndarray:
         n = float(np.linalg.norm(v))
         if n > 1e-12:
             return v / n
+
+
+def shape_rng(seed: int, index: int) -> np.random.Generator:
+    """The shape stream of scene ``index``: the first child of ``SeedSequence([seed, index])``.
+
+    Independent of the scene's main stream ``np.random.default_rng([seed, index])`` (the
+    one :func:`make_scene` draws everything else from).
+    """
+    return np.random.default_rng(np.random.SeedSequence([seed, index], spawn_key=(0,)))
+
+
+def _draw_shape(rng: np.random.Generator, od) -> dict:
+    """One obstacle's shape and size from the shape stream (module docstring's order)."""
+    shape = od.shapes[int(rng.integers(len(od.shapes)))]
+    if shape == "capsule":
+        return {
+            "shape": shape,
+            "length": float(rng.uniform(*od.capsule_length)),
+            "axis": _unit(rng),
+        }
+    if shape == "box":
+        size = rng.uniform(od.box_size[0], od.box_size[1], size=3)
+        quat = rng.standard_normal(4)
+        while float(np.linalg.norm(quat)) < 1e-12:  # pragma: no cover - measure zero
+            quat = rng.standard_normal(4)
+        x, y, z, w = quat / np.linalg.norm(quat)
+        rotation = pin.Quaternion(w, x, y, z).toRotationMatrix()
+        return {"shape": shape, "size": size, "rotation": np.asarray(rotation)}
+    return {"shape": shape}
+
+
+def _build(shape: dict, start, velocity, radius: float, name: str) -> Obstacle:
+    """The obstacle of a drawn shape, centre ``start`` at t = 0, constant ``velocity``."""
+    if shape["shape"] == "capsule":
+        return Capsule(
+            center=start, radius=radius, length=shape["length"], axis=shape["axis"],
+            velocity=velocity, name=name,
+        )  # fmt: skip
+    if shape["shape"] == "box":
+        return Box(
+            center=start, size=shape["size"], rotation=shape["rotation"], velocity=velocity,
+            name=name,
+        )  # fmt: skip
+    return Sphere(center=start, velocity=velocity, radius=radius, name=name)
+
+
+def _size(o: Obstacle) -> float:
+    """An obstacle's smallest radius [m]: sphere, capsule radius; box half its shortest edge."""
+    return float(0.5 * np.min(o.size)) if isinstance(o, Box) else float(o.radius)
 
 
 def _capsule_segments(robot: Robot, data: pin.Data) -> np.ndarray:
@@ -145,9 +216,11 @@ def make_scene(spec: SweepSpec, index: int) -> Scene:
 
     Returns:
         The :class:`~pinavoid.sweep.types.Scene`; ``params`` holds ``robot``, ``family``,
-        ``n_obstacles``, ``max_obstacle_speed`` [m/s], ``min_obstacle_radius`` [m] (both
-        ``nan`` without spheres) and ``min_start_clearance`` [m] (capsules to spheres at
-        t = 0, ``nan`` without spheres).
+        ``n_obstacles``, ``max_obstacle_speed`` [m/s], ``min_obstacle_radius`` [m] (the
+        radius of a sphere or capsule, half the shortest edge of a box; both ``nan``
+        without obstacles), ``min_start_clearance`` [m] (capsules to obstacles at t = 0,
+        ``nan`` without obstacles) and, when ``obstacles.shapes`` lists more than the
+        sphere, ``shapes``: the obstacles' shape names joined by commas.
 
     Raises:
         SweepError: ``index`` out of range, a ``[q0]`` entry of the wrong length, no
@@ -196,9 +269,11 @@ def make_scene(spec: SweepSpec, index: int) -> Scene:
         )
     screen = DistanceScreen(robot)
     segments = _capsule_segments(robot, data)
+    srng = shape_rng(spec.seed, index)
     obstacles = []
     clearances = []
     for k in range(n_obs):
+        shape = _draw_shape(srng, od)
         radius = float(rng.uniform(*od.radius))
         speed = float(rng.uniform(*od.speed))
         rho = float(rng.uniform(*od.start_distance))
@@ -211,21 +286,19 @@ def make_scene(spec: SweepSpec, index: int) -> Scene:
             side /= max(float(np.linalg.norm(side)), 1e-12)
             start = aim + float(rng.uniform(*od.miss_distance)) * side + rho * w
             heading = -w if od.aim == "arm" else _unit(rng)
-            sphere = Sphere(center=start, velocity=speed * heading, radius=radius)
-            pair, _ = screen.closest(data, ObstacleSet([sphere]), 0.0)
+            obstacle = _build(shape, start, speed * heading, radius, f"{shape['shape']}{k}")
+            pair, _ = screen.closest(data, ObstacleSet([obstacle]), 0.0)
             if pair.distance >= od.start_clearance:
                 break
         else:
             raise SweepError(
                 spec.path,
                 "obstacles.start_distance",
-                f"scene {index}: no start of sphere {k} (radius {radius:.3g} m) at "
+                f"scene {index}: no start of {shape['shape']} {k} (size {_size(obstacle):.3g} m) at "
                 f"{rho:.3g} m from the arm's aim capsules is {od.start_clearance:g} m clear of "
                 f"{robot.name} in {MAX_ATTEMPTS} draws; increase start_distance",
             )
-        obstacles.append(
-            Sphere(center=start, velocity=speed * heading, radius=radius, name=f"sphere{k}")
-        )
+        obstacles.append(obstacle)
         clearances.append(float(pair.distance))
     params = {
         "robot": source,
@@ -234,9 +307,11 @@ def make_scene(spec: SweepSpec, index: int) -> Scene:
         "max_obstacle_speed": max(
             (float(np.linalg.norm(o.velocity())) for o in obstacles), default=math.nan
         ),
-        "min_obstacle_radius": min((o.radius for o in obstacles), default=math.nan),
+        "min_obstacle_radius": min((_size(o) for o in obstacles), default=math.nan),
         "min_start_clearance": min(clearances, default=math.nan),
     }
+    if od.shapes != ("sphere",):
+        params["shapes"] = ",".join(type(o).__name__.lower() for o in obstacles)
     return Scene(
         index=index,
         robot=source,

@@ -31,9 +31,12 @@ Format (every key but ``name``, ``robots`` and ``methods`` is optional; ranges a
     reach_time = [0.5, 1.0]    # [s] reach: time to get there (then hold), <= duration
     line_speed = [0.02, 0.08]  # [m/s] line: x0 + s u t
 
-    [obstacles]                # spheres on straight lines at constant velocity
+    [obstacles]                # shapes on straight lines at constant velocity
     count = [1, 5]             # integers, inclusive
-    radius = [0.03, 0.07]      # [m]
+    shapes = ["sphere"]        # drawn uniformly per obstacle from "sphere", "capsule", "box"
+    radius = [0.03, 0.07]      # [m] spheres and capsules
+    capsule_length = [0.1, 0.3]  # [m] capsules: segment length (>= 0), random axis
+    box_size = [0.05, 0.15]    # [m] boxes: each edge drawn alone, random orientation
     speed = [0.05, 0.3]        # [m/s]
     start_distance = [0.2, 0.4]  # [m] of the centre at t = 0 from its line's closest point
     miss_distance = [0.0, 0.15]  # [m] between the sphere's line and its aim point (default 0)
@@ -41,6 +44,12 @@ Format (every key but ``name``, ``robots`` and ``methods`` is optional; ranges a
     aim_joints = [3, 4]        # aim points on the capsules of these joints (Pinocchio ids,
                                # 1 = first joint); default: the elbow, 3 .. nv-3
     start_clearance = 0.02     # [m] every obstacle starts at least this far from the arm
+
+``capsule_length`` and ``box_size`` may only be given when their shape is in ``shapes``
+(an unused key is an error). A capsule's radius is drawn from ``radius``, its axis
+uniformly on the sphere; a box's three edges each from ``box_size`` and its orientation
+uniformly in SO(3). The shapes and their sizes are drawn from a stream of their own (see
+:mod:`pinavoid.sweep.scenes`), so a sphere-only spec's scenes do not depend on these keys.
 
     [solver]                   # base SolverOptions of pinavoid's methods (scenario keys)
     d1 = 0.08
@@ -84,6 +93,7 @@ __all__ = [
     "MAX_GRID_POINTS",
     "MAX_OBSTACLES",
     "MAX_SCENES",
+    "SHAPES",
     "ObstacleDistribution",
     "SweepSpec",
     "TaskDistribution",
@@ -98,6 +108,8 @@ FAMILIES = ("hold", "reach", "line")
 KINDS = ("pose", "position")
 #: Obstacle aiming rules.
 AIMS = ("arm", "random")
+#: Obstacle shapes a sweep draws (:class:`pinavoid.obstacles.Sphere`, ``Capsule``, ``Box``).
+SHAPES = ("sphere", "capsule", "box")
 #: Largest scene count of one spec (indices are 6-digit part names up to 999 999 anyway
 #: for the store; beyond that a sweep would run for weeks on a cluster).
 MAX_SCENES = 1_000_000
@@ -135,7 +147,10 @@ _TASK = {
 }
 _OBSTACLES = {
     "count": "irange",
+    "shapes": "strs",
     "radius": "range",
+    "capsule_length": "range",
+    "box_size": "range",
     "speed": "range",
     "start_distance": "range",
     "miss_distance": "range",
@@ -246,11 +261,16 @@ class TaskDistribution:
 
 @dataclass(frozen=True)
 class ObstacleDistribution:
-    """How a scene's obstacles (spheres at constant velocity) are drawn.
+    """How a scene's obstacles (spheres, capsules, boxes at constant velocity) are drawn.
 
     Attributes:
-        count: number of spheres, ``(lo, hi)`` inclusive.
-        radius: sphere radius [m], ``(lo, hi)``.
+        count: number of obstacles, ``(lo, hi)`` inclusive.
+        shapes: shapes drawn uniformly per obstacle, distinct names of :data:`SHAPES`.
+        radius: sphere and capsule radius [m], ``(lo, hi)``.
+        capsule_length: capsule segment length [m], ``(lo, hi)``, ``lo >= 0`` (the
+            capsule spans ``length + 2 radius`` along its axis).
+        box_size: every box edge (full length) [m], ``(lo, hi)``, ``lo > 0``; the three
+            edges are drawn independently.
         speed: sphere speed [m/s], ``(lo, hi)``.
         start_distance: distance of the centre at t = 0 from the point of its line closest
             to the aim point [m], ``(lo, hi)``.
@@ -266,7 +286,10 @@ class ObstacleDistribution:
     """
 
     count: tuple[int, int] = (1, 5)
+    shapes: tuple[str, ...] = ("sphere",)
     radius: tuple[float, float] = (0.03, 0.07)
+    capsule_length: tuple[float, float] = (0.1, 0.3)
+    box_size: tuple[float, float] = (0.05, 0.15)
     speed: tuple[float, float] = (0.05, 0.3)
     start_distance: tuple[float, float] = (0.2, 0.4)
     miss_distance: tuple[float, float] = (0.0, 0.0)
@@ -275,7 +298,12 @@ class ObstacleDistribution:
     start_clearance: float = 0.02
 
     def to_dict(self) -> dict:
-        """JSON-able form (lists for tuples; ``aim_joints`` omitted when automatic)."""
+        """JSON-able form (lists for tuples).
+
+        ``aim_joints`` is omitted when automatic, ``shapes`` when spheres only and each
+        shape's size key when that shape is not drawn (so sphere-only specs keep the
+        digest they had before shapes existed).
+        """
         d = {
             "count": list(self.count),
             "radius": list(self.radius),
@@ -287,6 +315,12 @@ class ObstacleDistribution:
         }
         if self.aim_joints is not None:
             d["aim_joints"] = list(self.aim_joints)
+        if self.shapes != ("sphere",):
+            d["shapes"] = list(self.shapes)
+        if "capsule" in self.shapes:
+            d["capsule_length"] = list(self.capsule_length)
+        if "box" in self.shapes:
+            d["box_size"] = list(self.box_size)
         return d
 
 
@@ -473,6 +507,30 @@ def _parse_obstacles(path: str, data: Any) -> ObstacleDistribution:
                 path, "obstacles.count", f"expected 0 <= count <= {MAX_OBSTACLES}, got [{lo}, {hi}]"
             )
         kw["count"] = (lo, hi)
+    if "shapes" in t:
+        shapes = t["shapes"]
+        if not shapes:
+            raise SweepError(path, "obstacles.shapes", f"needs at least one of {list(SHAPES)}")
+        for i, s in enumerate(shapes):
+            if s not in SHAPES:
+                raise SweepError(
+                    path, f"obstacles.shapes[{i}]", f"unknown shape {s!r}; valid: {list(SHAPES)}"
+                )
+        if len(set(shapes)) != len(shapes):
+            raise SweepError(
+                path, "obstacles.shapes", f"a shape is listed more than once: {shapes}"
+            )
+        kw["shapes"] = tuple(shapes)
+    shapes = kw.get("shapes", ObstacleDistribution.shapes)
+    for k, shape in (("capsule_length", "capsule"), ("box_size", "box")):
+        if k in t:
+            if shape not in shapes:
+                raise SweepError(
+                    path,
+                    f"obstacles.{k}",
+                    f"has no effect: {shape!r} is not in obstacles.shapes {list(shapes)}",
+                )
+            kw[k] = _positive_range(path, f"obstacles.{k}", t[k], allow_zero=k == "capsule_length")
     for k in ("radius", "speed", "start_distance"):
         if k in t:
             kw[k] = _positive_range(path, f"obstacles.{k}", t[k])
