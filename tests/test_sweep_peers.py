@@ -11,7 +11,7 @@ import pytest
 
 from pinavoid import simulate
 from pinavoid.controller import Controller, Target
-from pinavoid.obstacles import Sphere
+from pinavoid.obstacles import Box, Capsule, Sphere
 from pinavoid.simulate import Task
 from pinavoid.solver import SolverOptions
 from pinavoid.sweep.types import RunRecord, Scene
@@ -368,3 +368,100 @@ def test_bad_scenes_raise_pinavoid_errors(panda, peer):
         method.run(
             _scene(panda, Task(kind="planar", duration=0.01, dt=1e-3)), panda, SolverOptions()
         )
+
+
+# ---------------------------------------------------------------------- obstacle shapes
+def _shaped(robot, shape):
+    """A moving capsule or box near the panda's elbow, tilted about a skew axis."""
+    i = [c.joint_id for c in robot.capsules].index(4)
+    a, b = robot.capsule_segments(robot.q0)[i]
+    center = 0.5 * (a + b) + np.array([0.05, 0.4, 0.08])
+    velocity = np.array([0.1, -0.3, 0.05])  # placed at t = 0.2 below: the motion counts
+    if shape == "capsule":
+        return Capsule(center=center, radius=0.04, length=0.3, axis=(1.0, 0.6, 0.3),
+                       velocity=velocity)  # fmt: skip
+    R = pin.exp3(np.array([0.4, -0.7, 0.9]))
+    return Box(center=center, size=(0.3, 0.12, 0.05), rotation=R, velocity=velocity)
+
+
+@pytest.mark.parametrize("shape", ["capsule", "box"])
+def test_peers_see_the_shape_measure_sees(panda, shape):
+    """Per capsule pair: MuJoCo (mink's model) and pink's collision data agree with Coal.
+
+    MuJoCo's own distance code is the independent check of the MJCF's geom type, size
+    (half-length, half-extents) and orientation; pink's per-pair distances, read after the
+    backend placed the obstacle for the tick, must equal the shared Measure.
+    """
+    import mujoco
+
+    from pinavoid.sweep.measure import Measure
+
+    obstacle = _shaped(panda, shape)
+    t = 0.2
+    pos = obstacle.position(t)[None]
+    mink_b = P._MinkBackend(panda, [obstacle], SolverOptions(), panda.q0, True, 1e-3)
+    pink_b = P._PinkBackend(panda, [obstacle], SolverOptions(), panda.q0, True, 1e-3, 0.05)
+    for b in (mink_b, pink_b):  # the tick's placement and kinematics, not the QP
+        b._solve_ik = lambda *args, **kwargs: np.zeros(panda.nv)
+    measure = Measure(panda, [obstacle], self_collision=False)
+    og = mujoco.mj_name2id(mink_b.mjmodel, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
+    rng = np.random.default_rng(2)
+    near = 0
+    for _ in range(4):
+        q = panda.q0 + rng.uniform(-0.25, 0.25, panda.nv)
+        goal = panda.frame_placement(q)
+        mink_b.solve(q, goal, pos)
+        pink_b.solve(q, goal, pos)
+        pink_d = [r.min_distance for r in pink_b.configuration.collision_data.distanceResults]
+        assert len(pink_d) == len(panda.capsules)
+        ref = measure.clearance(q, t)
+        assert min(pink_d) == pytest.approx(ref, abs=1e-9)
+        assert 0.0 < ref < 0.15
+        for i, cap in enumerate(panda.capsules):
+            if cap.joint_id == 0:  # not exported to MuJoCo (fixed base)
+                continue
+            g = mujoco.mj_name2id(mink_b.mjmodel, mujoco.mjtObj.mjOBJ_GEOM, f"cap{i}")
+            d_mj = mujoco.mj_geomDistance(
+                mink_b.mjmodel, mink_b.configuration.data, g, og, 10.0, None
+            )
+            assert d_mj == pytest.approx(pink_d[i], abs=1e-6), (i, d_mj, pink_d[i])
+            near += pink_d[i] < 0.15
+    assert near >= 4  # pairs close enough for the orientation and size to matter
+
+
+def test_mixed_shape_scene_runs_for_every_method():
+    """Spheres, capsules and boxes in one sweep scene: all six methods run it (0.2 s)."""
+    from pinavoid.sweep.job import run_scene
+    from pinavoid.sweep.methods import METHOD_NAMES
+    from pinavoid.sweep.spec import parse_spec
+
+    spec = parse_spec(
+        {
+            "name": "shapes",
+            "seed": 2,
+            "scenes": 1,
+            "robots": ["panda"],
+            "methods": list(METHOD_NAMES),
+            "task": {"families": ["hold"], "duration": 0.2, "reach_time": 0.1},
+            "obstacles": {
+                "count": 3,
+                "shapes": ["sphere", "capsule", "box"],
+                "capsule_length": [0.05, 0.15],
+                "box_size": [0.04, 0.1],
+                "speed": [0.8, 1.0],
+                "start_distance": [0.25, 0.3],
+                "start_clearance": 0.06,  # above pink's d_min: its QP starts feasible
+            },
+        }
+    )
+    from pinavoid.sweep.scenes import make_scene
+
+    scene = make_scene(spec, 0)
+    assert sorted(type(o).__name__ for o in scene.obstacles) == ["Box", "Capsule", "Sphere"]
+    rows = {r.values["method"]: r.values for r in run_scene(spec, 0)}
+    assert sorted(rows) == sorted(METHOD_NAMES)
+    for name, row in rows.items():
+        assert row["status"] == "ok", (name, row["message"])
+        assert math.isfinite(row["min_clearance_m"]) and row["steps"] == 200
+    assert rows["mink"]["solver_failures"] == 0
+    assert rows["pinv"]["min_clearance_m"] < 0.08  # the obstacles do reach the arm

@@ -87,6 +87,19 @@ def test_digest_is_sha256_of_canonical_json_and_tracks_every_value():
     ]:
         other = parse_spec(small_spec(**{key: value}))
         assert other != spec and other.digest != spec.digest, key
+    # the shape keys: in to_dict (and the digest) only when a shape other than the sphere
+    # is drawn, so sphere-only specs keep the digest they had before shapes existed
+    assert "shapes" not in spec.to_dict()["obstacles"]
+    assert parse_spec(small_spec(**{"obstacles.shapes": ["sphere"]})).digest == spec.digest
+    shaped = small_spec(**{"obstacles.shapes": ["sphere", "box", "capsule"]})
+    shaped["obstacles"]["capsule_length"] = [0.0, 0.2]
+    a = parse_spec(shaped)
+    assert a.obstacles.shapes == ("sphere", "box", "capsule") and a.digest != spec.digest
+    assert parse_spec(json.loads(json.dumps(a.to_dict()))) == a
+    for key, value in [("capsule_length", [0.0, 0.21]), ("box_size", [0.05, 0.16])]:
+        b = copy.deepcopy(shaped)
+        b["obstacles"][key] = value
+        assert parse_spec(b).digest != a.digest, key
     # a range given as one number is the range [v, v]
     fixed = parse_spec(small_spec(**{"obstacles.radius": 0.05}))
     assert fixed.obstacles.radius == (0.05, 0.05)
@@ -122,7 +135,28 @@ def test_grid_points_are_the_cartesian_product_over_sorted_keys():
         ({"obstacles.count": [1.0, 2]}, "obstacles.count", ["integer"]),
         ({"obstacles.aim": "elbow"}, "obstacles.aim", ["arm", "random"]),
         ({"obstacles.aim_joints": [0, 3]}, "obstacles.aim_joints", ["joint ids"]),
-        ({"obstacles.shape": "box"}, "obstacles.shape", ["valid keys", "radius"]),
+        ({"obstacles.shape": "box"}, "obstacles.shape", ["valid keys", "shapes"]),
+        ({"obstacles.shapes": ["sphere", "cone"]}, "obstacles.shapes[1]", ["cone", "box"]),
+        ({"obstacles.shapes": []}, "obstacles.shapes", ["capsule"]),
+        ({"obstacles.shapes": ["box", "box"]}, "obstacles.shapes", ["more than once"]),
+        ({"obstacles.shapes": "box"}, "obstacles.shapes", ["list"]),
+        ({"obstacles.capsule_length": [0.1, 0.2]}, "obstacles.capsule_length", ["no effect"]),
+        ({"obstacles.box_size": [0.1, 0.2]}, "obstacles.box_size", ["no effect"]),
+        (
+            {"obstacles.shapes": ["capsule"], "obstacles.capsule_length": [-0.1, 0.2]},
+            "obstacles.capsule_length",
+            [">= 0"],
+        ),
+        (
+            {"obstacles.shapes": ["box"], "obstacles.box_size": [0.0, 0.2]},
+            "obstacles.box_size",
+            ["> 0"],
+        ),
+        (
+            {"obstacles.shapes": ["box"], "obstacles.box_size": [0.2, 0.1]},
+            "obstacles.box_size",
+            ["lo <= hi"],
+        ),
         ({"task.kind": "planar"}, "task.kind", ["pose", "position"]),
         ({"task.families": ["hold", "wave"]}, "task.families[1]", ["reach", "line"]),
         ({"task.dt": 0.5}, "task.dt", ["duration"]),
@@ -216,6 +250,94 @@ def test_first_draws_follow_the_documented_order():
         assert scene.family == family
         assert scene.robot == ("panda", "xarm7")[index % 2]
         np.testing.assert_allclose(scene.q0, q0, atol=1e-12)
+
+
+def _quat_matrix(w, x, y, z) -> np.ndarray:
+    """Rotation matrix of the unit quaternion (w, x, y, z) (the textbook formula)."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _shapes_spec(**changes):
+    d = small_spec(**{"obstacles.shapes": ["sphere", "capsule", "box"], "obstacles.count": [2, 4]})
+    d["obstacles"].update(capsule_length=[0.0, 0.1], box_size=[0.03, 0.08])
+    d["obstacles"]["start_distance"] = [0.25, 0.35]
+    d["obstacles"].update(changes)
+    return d
+
+
+def test_shape_draws_follow_the_documented_order():
+    """Shapes and sizes from the first child of SeedSequence([seed, i]); main stream untouched."""
+    spec = parse_spec(_shapes_spec())
+    spheres = parse_spec(
+        small_spec(**{"obstacles.count": [2, 4], "obstacles.start_distance": [0.25, 0.35]})
+    )
+    od = spec.obstacles
+    seen = set()
+    for index in range(6):
+        scene = make_scene(spec, index)
+        rng = np.random.default_rng(np.random.SeedSequence([11, index]).spawn(1)[0])
+        for o in scene.obstacles:
+            shape = od.shapes[int(rng.integers(3))]
+            seen.add(shape)
+            assert type(o).__name__.lower() == shape
+            if shape == "capsule":
+                length = rng.uniform(*od.capsule_length)
+                axis = rng.standard_normal(3)
+                assert o.length == length
+                np.testing.assert_allclose(
+                    o.rotation[:, 2], axis / np.linalg.norm(axis), atol=1e-12
+                )
+                assert od.radius[0] <= o.radius <= od.radius[1]
+            elif shape == "box":
+                np.testing.assert_array_equal(o.size, rng.uniform(0.03, 0.08, size=3))
+                d = rng.standard_normal(4)  # drawn in the order x, y, z, w
+                x, y, z, w = d / np.linalg.norm(d)
+                np.testing.assert_allclose(o.rotation, _quat_matrix(w, x, y, z), atol=1e-12)
+        # the main stream does not see the shapes: same family, q0, count, first speed
+        plain = make_scene(spheres, index)
+        assert scene.family == plain.family and scene.params["n_obstacles"] == len(plain.obstacles)
+        np.testing.assert_array_equal(scene.q0, plain.q0)
+        np.testing.assert_array_equal(scene.obstacles[0].velocity(), plain.obstacles[0].velocity())
+        assert scene.params["shapes"] == ",".join(type(o).__name__.lower() for o in scene.obstacles)
+        assert "shapes" not in plain.params
+    assert seen == {"sphere", "capsule", "box"}
+
+
+def _coal_clearance(robot, q, obstacles, t: float) -> float:
+    """Plain loop of coal.distance over every capsule x obstacle (any shape) pair."""
+    segments = robot.capsule_segments(q)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    best = math.inf
+    for cap, (a, b) in zip(robot.capsules, segments, strict=True):
+        geom = coal.Capsule(cap.radius, 2.0 * cap.half_length)
+        for o in obstacles:
+            res.clear()
+            T = coal.Transform3s(o.rotation, o.position(t))
+            best = min(best, coal.distance(geom, _capsule_transform(a, b), o.geometry, T, req, res))
+    return best
+
+
+def test_shaped_obstacles_start_clear_and_measure_sees_their_shape():
+    spec = parse_spec(_shapes_spec(start_clearance=0.03))
+    for index in range(6):
+        scene = make_scene(spec, index)
+        robot = cached_robot(scene.robot)
+        starts = [_coal_clearance(robot, scene.q0, [o], 0.0) for o in scene.obstacles]
+        assert min(starts) >= 0.03 - 1e-9
+        assert scene.params["min_start_clearance"] == pytest.approx(min(starts), abs=1e-9)
+        sizes = [0.5 * min(o.size) if hasattr(o, "size") else o.radius for o in scene.obstacles]
+        assert scene.params["min_obstacle_radius"] == pytest.approx(min(sizes))
+        measure = Measure(robot, scene.obstacles, self_collision=False)
+        for t in (0.0, 0.1, 0.2):
+            q = robot.q_from_dof(np.asarray(scene.q0) + 0.1 * t)
+            ref = _coal_clearance(robot, q, scene.obstacles, t)
+            assert measure.clearance(q, t) == pytest.approx(ref, abs=1e-9)
 
 
 def _capsule_transform(a: np.ndarray, b: np.ndarray) -> coal.Transform3s:
