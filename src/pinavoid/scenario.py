@@ -376,11 +376,25 @@ def parse_scenario(
     return Scenario(name, description, path, robot_spec, q0, task, obstacles, solver, variants)
 
 
-def load_scenario(path: str | os.PathLike) -> Scenario:
-    """Read and check a scenario file.
+def read_toml(
+    path: str | os.PathLike, error: type[ScenarioError] = ScenarioError
+) -> tuple[dict, Path]:
+    """Read a TOML input file safely: a regular file, at most ``max_file_bytes``, UTF-8.
+
+    Opened with ``O_NONBLOCK`` (a FIFO never blocks); used for scenario files and sweep
+    specs alike.
+
+    Args:
+        path: the file.
+        error: the error class raised, :class:`ScenarioError` or a subclass with the same
+            ``(path, key, reason)`` signature (:class:`~pinavoid.errors.SweepError`).
+
+    Returns:
+        ``(document, Path(path))``.
 
     Raises:
-        ScenarioError: unreadable, not TOML, or not following the format (names the key).
+        ScenarioError: (``error``) unreadable, not a regular file, too large, not UTF-8 or
+            not valid TOML.
     """
     try:
         p = Path(path)
@@ -389,24 +403,33 @@ def load_scenario(path: str | os.PathLike) -> Scenario:
         fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
         with open(fd, "rb") as fh:
             if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise ScenarioError(str(p), "", "is not a regular file")
+                raise error(str(p), "", "is not a regular file")
             raw = fh.read(limit + 1)
     except (OSError, ValueError) as exc:  # ValueError: NUL byte in the path
-        raise ScenarioError(
+        raise error(
             str(path), "", f"cannot be read ({getattr(exc, 'strerror', None) or exc})"
         ) from exc
     if len(raw) > limit:
-        raise ScenarioError(
+        raise error(
             str(p), "", f"larger than {limit} bytes (--limit max_file_bytes=VALUE lifts it)"
         )
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        return tomllib.loads(raw.decode("utf-8")), p
     except UnicodeDecodeError as exc:
-        raise ScenarioError(str(p), "", f"not UTF-8 text ({exc})") from exc
+        raise error(str(p), "", f"not UTF-8 text ({exc})") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(str(p), "", f"not valid TOML: {' '.join(str(exc).split())}") from exc
+        raise error(str(p), "", f"not valid TOML: {' '.join(str(exc).split())}") from exc
     except RecursionError as exc:
-        raise ScenarioError(str(p), "", "not valid TOML: nested too deeply") from exc
+        raise error(str(p), "", "not valid TOML: nested too deeply") from exc
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and check a scenario file.
+
+    Raises:
+        ScenarioError: unreadable, not TOML, or not following the format (names the key).
+    """
+    data, p = read_toml(path)
     return parse_scenario(data, str(p), p.parent)
 
 

@@ -5,87 +5,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pinocchio as pin
 
 from ..obstacles import Sphere
 from ..robot import Robot
+from ..sweep.peers import robot_mjcf
 from .scenes import DT, Trajectory
 
 WITHIN = 0.03  #: mink's collision detection distance [m] (the solver's d1)
 
 
 def panda_mjcf(robot: Robot, obstacle: Sphere) -> str:
-    """MJCF of ``robot``'s kinematic tree with its link capsules and a world sphere.
+    """MJCF of ``robot``'s kinematic tree with its link capsules and one world sphere.
 
-    Built from the Pinocchio model (joint placements, axes, limits) and the capsules, so
-    MuJoCo sees the same kinematics and the same collision geometry as pinavoid. (The
+    :func:`pinavoid.sweep.peers.robot_mjcf` with the sphere as geom ``obstacle0``: MuJoCo
+    sees the same kinematics and the same collision geometry as pinavoid. (The
     example-robot-data URDF itself does not load in MuJoCo: ``package://`` mesh paths and
     COLLADA visual meshes.)
     """
-    model = robot.model
-    children: dict[int, list[int]] = {}
-    for j in range(1, model.njoints):
-        children.setdefault(model.parents[j], []).append(j)
-    ee = model.frames[robot.ee_frame_id]
-
-    def vec(v):
-        return " ".join(f"{x:.17g}" for x in v)
-
-    def quat(R):
-        x, y, z, w = pin.Quaternion(R).coeffs()
-        return vec([w, x, y, z])
-
-    def body(j: int, indent: str) -> str:
-        M = model.jointPlacements[j]
-        kind = model.joints[j].shortname()
-        axes = {"X": (1, 0, 0), "Y": (0, 1, 0), "Z": (0, 0, 1)}
-        if kind.startswith("JointModelR") and kind[-1] in axes:
-            jtype, axis = "hinge", axes[kind[-1]]
-        elif kind.startswith("JointModelP") and kind[-1] in axes:
-            jtype, axis = "slide", axes[kind[-1]]
-        else:
-            raise ValueError(f"joint type {kind} not handled by the MJCF export")
-        iq = model.joints[j].idx_q
-        lo, hi = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
-        lines = [
-            f'{indent}<body name="{model.names[j]}" pos="{vec(M.translation)}" '
-            f'quat="{quat(M.rotation)}">',
-            f'{indent}  <inertial pos="0 0 0" mass="0.1" diaginertia="1e-3 1e-3 1e-3"/>',
-            f'{indent}  <joint name="{model.names[j]}" type="{jtype}" axis="{vec(axis)}" '
-            f'range="{lo:.17g} {hi:.17g}" limited="true"/>',
-        ]
-        for i, cap in enumerate(robot.capsules):
-            if cap.joint_id != j:
-                continue
-            a, b = cap.endpoints_in_joint()
-            if cap.half_length > 1e-9:
-                lines.append(
-                    f'{indent}  <geom name="cap{i}" type="capsule" size="{cap.radius:.17g}" '
-                    f'fromto="{vec(a)} {vec(b)}"/>'
-                )
-            else:
-                lines.append(
-                    f'{indent}  <geom name="cap{i}" type="sphere" size="{cap.radius:.17g}" '
-                    f'pos="{vec(a)}"/>'
-                )
-        if ee.parentJoint == j:
-            lines.append(
-                f'{indent}  <site name="ee" pos="{vec(ee.placement.translation)}" '
-                f'quat="{quat(ee.placement.rotation)}"/>'
-            )
-        for c in children.get(j, []):
-            lines.append(body(c, indent + "  "))
-        lines.append(f"{indent}</body>")
-        return "\n".join(lines)
-
-    tree = "\n".join(body(c, "    ") for c in children.get(0, []))
-    return f"""<mujoco model="{robot.name}">
-  <compiler angle="radian" autolimits="true"/>
-  <worldbody>
-    <geom name="obstacle" type="sphere" size="{obstacle.radius:.17g}" pos="{vec(obstacle.position())}"/>
-{tree}
-  </worldbody>
-</mujoco>"""
+    return robot_mjcf(robot, [obstacle])
 
 
 class MinkPeer:
@@ -105,7 +42,7 @@ class MinkPeer:
         self.mujoco = mujoco
         sphere = Sphere(traj.sphere[0], traj.radius)
         self.mjmodel = mujoco.MjModel.from_xml_string(panda_mjcf(robot, sphere))
-        self.gid = mujoco.mj_name2id(self.mjmodel, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+        self.gid = mujoco.mj_name2id(self.mjmodel, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
         self.n_caps = len(robot.capsules)
         self.configuration = mink.Configuration(self.mjmodel)
         q0 = traj.q[0].copy()
@@ -121,7 +58,7 @@ class MinkPeer:
             mink.ConfigurationLimit(self.mjmodel),
             mink.CollisionAvoidanceLimit(
                 self.mjmodel,
-                geom_pairs=[(caps, ["obstacle"])],
+                geom_pairs=[(caps, ["obstacle0"])],
                 minimum_distance_from_collisions=0.0,
                 collision_detection_distance=WITHIN,
             ),

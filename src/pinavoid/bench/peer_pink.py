@@ -7,6 +7,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot import Robot
+from ..selfcollision import capsule_geometry_model
 from .scenes import DT, Trajectory
 
 
@@ -29,18 +30,8 @@ class PinkPeer:
         self.collision_model = self.collision_data = None
         self.barriers = []
         if barrier:
-            gm = pin.GeometryModel()
-            ids = [
-                gm.addGeometryObject(
-                    pin.GeometryObject(
-                        f"{cap.link}_capsule",
-                        cap.joint_id,
-                        pin.SE3(cap.rotation_in_joint, cap.center_in_joint),
-                        coal.Capsule(cap.radius, 2 * cap.half_length),
-                    )
-                )
-                for cap in robot.capsules
-            ]
+            gm = capsule_geometry_model(robot.capsules)  # object i: capsule i, on its joint
+            ids = range(len(robot.capsules))
             self.sid = gm.addGeometryObject(
                 pin.GeometryObject(
                     "obstacle", 0, pin.SE3(np.eye(3), traj.sphere[0]), coal.Sphere(traj.radius)

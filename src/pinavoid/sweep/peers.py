@@ -61,7 +61,8 @@ from ..controller import Controller, Target, braking_bound
 from ..errors import ConfigurationError, InvalidInput
 from ..obstacles import Box, Capsule, Obstacle, Sphere, as_obstacle_set, obstacle_to_dict
 from ..robot import Robot
-from ..simulate import q0_limit_violations
+from ..selfcollision import capsule_geometry_model
+from ..simulate import _velocity_names, q0_limit_violations
 from ..solver import SolverOptions, limit_acceleration
 from .types import RunRecord, Scene
 
@@ -183,15 +184,6 @@ def _make_measure(robot: Robot, obstacles):
     from .measure import Measure
 
     return Measure(robot, obstacles, self_collision=True)
-
-
-def _velocity_names(model) -> list[str]:
-    names = [""] * model.nv
-    for j in range(1, model.njoints):
-        idx, nv = model.idx_vs[j], model.nvs[j]
-        for k in range(nv):
-            names[idx + k] = model.names[j] if nv == 1 else f"{model.names[j]}[{k}]"
-    return names
 
 
 def _check_peer_task(name: str, task) -> None:
@@ -384,7 +376,6 @@ class _PinkBackend:
     def __init__(
         self, robot: Robot, obstacles, options: SolverOptions, q0, pose: bool, dt, d_min: float
     ):
-        import coal
         import pink
         from pink.barriers import SelfCollisionBarrier
         from pink.limits import ConfigurationLimit, VelocityLimit
@@ -393,18 +384,8 @@ class _PinkBackend:
         self.dt = dt
         model = pin.Model(robot.model)  # pink sets attributes on the model it is given
         data = model.createData()
-        gm = pin.GeometryModel()
-        caps = [
-            gm.addGeometryObject(
-                pin.GeometryObject(
-                    f"{cap.link}_capsule{i}",
-                    cap.joint_id,
-                    pin.SE3(cap.rotation_in_joint, cap.center_in_joint),
-                    coal.Capsule(cap.radius, 2 * cap.half_length),
-                )
-            )
-            for i, cap in enumerate(robot.capsules)
-        ]
+        gm = capsule_geometry_model(robot.capsules)  # object i: capsule i, on its joint
+        caps = range(len(robot.capsules))
         self.rotations = [np.asarray(o.rotation) for o in obstacles]
         self.obstacle_ids = [
             gm.addGeometryObject(

@@ -71,8 +71,6 @@ import hashlib
 import itertools
 import json
 import os
-import stat
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,12 +79,7 @@ from .. import bounds
 from .._io import safe_name
 from ..errors import PinavoidError, ScenarioError, SweepError
 from ..robot import KNOWN_ARMS, shipped_robots
-from ..scenario import _check, _solver_schema, _table
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ..scenario import _check, _solver_schema, _table, read_toml
 
 __all__ = [
     "FAMILIES",
@@ -716,31 +709,7 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
     Raises:
         SweepError: unreadable, not TOML, or not following the format (names the key).
     """
-    try:
-        p = Path(path)
-        limit = bounds.current().max_file_bytes
-        # O_NONBLOCK: opening a FIFO must not wait for a writer
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-        with open(fd, "rb") as fh:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise SweepError(str(p), "", "is not a regular file")
-            raw = fh.read(limit + 1)
-    except (OSError, ValueError) as exc:  # ValueError: NUL byte in the path
-        raise SweepError(
-            str(path), "", f"cannot be read ({getattr(exc, 'strerror', None) or exc})"
-        ) from exc
-    if len(raw) > limit:
-        raise SweepError(
-            str(p), "", f"larger than {limit} bytes (--limit max_file_bytes=VALUE lifts it)"
-        )
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise SweepError(str(p), "", f"not UTF-8 text ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(str(p), "", f"not valid TOML: {' '.join(str(exc).split())}") from exc
-    except RecursionError as exc:
-        raise SweepError(str(p), "", "not valid TOML: nested too deeply") from exc
+    data, p = read_toml(path, SweepError)
     return parse_spec(data, str(p), p.parent)
 
 
