@@ -438,20 +438,22 @@ def _resolve_robot(path: str, key: str, source: str, base: Path) -> str:
     )
 
 
+def _names_from(path: str, key: str, names: list, valid: tuple, what: str) -> tuple:
+    """``names`` as a tuple, each one of ``valid`` and at least one (else a SweepError)."""
+    if not names:
+        raise SweepError(path, key, f"needs at least one of {list(valid)}")
+    for i, n in enumerate(names):
+        if n not in valid:
+            raise SweepError(path, f"{key}[{i}]", f"unknown {what} {n!r}; valid: {list(valid)}")
+    return tuple(names)
+
+
 def _parse_task(path: str, data: Any) -> TaskDistribution:
     t = _schema_table(path, "task", data, _TASK)
     out = TaskDistribution()
     kw = {}
     if "families" in t:
-        fams = t["families"]
-        if not fams:
-            raise SweepError(path, "task.families", f"needs at least one of {list(FAMILIES)}")
-        for i, f in enumerate(fams):
-            if f not in FAMILIES:
-                raise SweepError(
-                    path, f"task.families[{i}]", f"unknown family {f!r}; valid: {list(FAMILIES)}"
-                )
-        kw["families"] = tuple(fams)
+        kw["families"] = _names_from(path, "task.families", t["families"], FAMILIES, "family")
     if "kind" in t:
         if t["kind"] not in KINDS:
             raise SweepError(path, "task.kind", f"expected one of {list(KINDS)}, got {t['kind']!r}")
@@ -500,20 +502,8 @@ def _parse_obstacles(path: str, data: Any) -> ObstacleDistribution:
                 path, "obstacles.count", f"expected 0 <= count <= {MAX_OBSTACLES}, got [{lo}, {hi}]"
             )
         kw["count"] = (lo, hi)
-    if "shapes" in t:
-        shapes = t["shapes"]
-        if not shapes:
-            raise SweepError(path, "obstacles.shapes", f"needs at least one of {list(SHAPES)}")
-        for i, s in enumerate(shapes):
-            if s not in SHAPES:
-                raise SweepError(
-                    path, f"obstacles.shapes[{i}]", f"unknown shape {s!r}; valid: {list(SHAPES)}"
-                )
-        if len(set(shapes)) != len(shapes):
-            raise SweepError(
-                path, "obstacles.shapes", f"a shape is listed more than once: {shapes}"
-            )
-        kw["shapes"] = tuple(shapes)
+    if "shapes" in t:  # repeated names are refused by the "strs" check already
+        kw["shapes"] = _names_from(path, "obstacles.shapes", t["shapes"], SHAPES, "shape")
     shapes = kw.get("shapes", ObstacleDistribution.shapes)
     for k, shape in (("capsule_length", "capsule"), ("box_size", "box")):
         if k in t:
