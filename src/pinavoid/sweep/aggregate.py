@@ -300,6 +300,14 @@ def write_figures(summary: dict, fig_dir: str | os.PathLike) -> list[Path]:
     }
     written = []
 
+    def finish(fig, ax, xlabel: str, name: str) -> Path:
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("success rate (95% Wilson CI)")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+        return write_bytes(fig_dir / name, _render_png(fig, DPI))
+
     edges = summary["by_speed"]["edges"]
     fig, (ax,) = _new_figure((6.4, 4.0))
     if edges:
@@ -309,13 +317,7 @@ def write_figures(summary: dict, fig_dir: str | os.PathLike) -> list[Path]:
             stats = summary["by_speed"]["by_variant"].get(v, [])
             _plot_rates(ax, centres, stats, v, colours[v], offsets[v] * width)
         ax.set_xticks(centres, [f"{a:.2g}-{b:.2g}" for a, b in itertools.pairwise(edges)])
-    ax.set_xlabel("fastest obstacle speed [m/s]")
-    ax.set_ylabel("success rate (95% Wilson CI)")
-    ax.set_ylim(-0.03, 1.03)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
-    data = _render_png(fig, DPI)
-    written.append(write_bytes(fig_dir / FIGURES[0], data))
+    written.append(finish(fig, ax, "fastest obstacle speed [m/s]", FIGURES[0]))
 
     fig, (ax,) = _new_figure((6.4, 4.0))
     counts = sorted({int(k) for v in variants for k in summary["by_n_obstacles"].get(v, {})})
@@ -324,11 +326,5 @@ def write_figures(summary: dict, fig_dir: str | os.PathLike) -> list[Path]:
         ks = [k for k in counts if str(k) in per]
         _plot_rates(ax, ks, [per[str(k)] for k in ks], v, colours[v], offsets[v])
     ax.set_xticks(counts)
-    ax.set_xlabel("number of obstacles")
-    ax.set_ylabel("success rate (95% Wilson CI)")
-    ax.set_ylim(-0.03, 1.03)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="small")
-    data = _render_png(fig, DPI)
-    written.append(write_bytes(fig_dir / FIGURES[1], data))
+    written.append(finish(fig, ax, "number of obstacles", FIGURES[1]))
     return written
