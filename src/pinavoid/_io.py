@@ -24,8 +24,10 @@ import re
 import shutil
 import signal
 import stat
+import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import BinaryIO
@@ -544,3 +546,28 @@ def parse_xml(data: bytes, max_depth: int = MAX_XML_DEPTH):
     if root is None:  # pragma: no cover - close() raised already
         raise ET.ParseError("no element found")
     return root
+
+
+class StatusLine:
+    r"""A status line on ``stream``: redrawn in place (``\r``) on a terminal, plain lines in a log.
+
+    The base of :class:`Progress` and of the sweep's progress: where to write, whether it is
+    a terminal (``tty=None``: ``stream.isatty()``), the bar width, and :meth:`close`.
+    """
+
+    def __init__(self, stream=None, tty: bool | None = None, width: int = 30):
+        self.stream = sys.stderr if stream is None else stream
+        if tty is None:
+            isatty = getattr(self.stream, "isatty", None)
+            tty = bool(isatty()) if callable(isatty) else False
+        self.tty = tty
+        self.width = width
+        self._t0 = time.perf_counter()
+        self._drawn = False
+
+    def close(self) -> None:
+        """End the bar's line (terminal only)."""
+        if self.tty and self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._drawn = False

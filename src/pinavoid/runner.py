@@ -19,7 +19,7 @@ from typing import TextIO
 import numpy as np
 
 from . import bounds
-from ._io import OutputSet, safe_name
+from ._io import OutputSet, StatusLine, safe_name
 from .errors import InvalidInput, NumericalError, ScenarioError
 from .robot import Robot
 from .scenario import Scenario, load_scenario
@@ -269,7 +269,7 @@ def run_scenarios(
     return summary
 
 
-class Progress:
+class Progress(StatusLine):
     r"""Progress of one run on ``stream``: a bar on a terminal, plain lines in a log.
 
     On a terminal (``stream.isatty()``) one line is redrawn in place (``\r``) with a bar,
@@ -286,16 +286,9 @@ class Progress:
     """
 
     def __init__(self, label: str, stream=None, tty: bool | None = None, width: int = 30):
+        super().__init__(stream, tty, width)
         self.label = label
-        self.stream = sys.stderr if stream is None else stream
-        if tty is None:
-            isatty = getattr(self.stream, "isatty", None)
-            tty = bool(isatty()) if callable(isatty) else False
-        self.tty = tty
-        self.width = width
-        self._t0 = time.perf_counter()
         self._next_quarter = 1
-        self._drawn = False
 
     def __call__(self, frac: float) -> None:
         """Report ``frac`` (0..1) of the run done."""
@@ -311,13 +304,6 @@ class Progress:
             self._next_quarter = int(frac * 4) + 1
             self.stream.write(f"  {self.label:<40s} [{elapsed:6.1f} s] {frac * 100:5.1f}%\n")
             self.stream.flush()
-
-    def close(self) -> None:
-        """End the bar's line (terminal only)."""
-        if self.tty and self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._drawn = False
 
 
 def _run_plan(plan, outs, rows, summary, stream, strict, warn, figures, html) -> None:

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
+from .._io import StatusLine
 from ..errors import SweepError
 
 __all__ = [
@@ -96,7 +96,7 @@ def _fmt_time(s: float) -> str:
     return f"{s}s"
 
 
-class SweepProgress:
+class SweepProgress(StatusLine):
     r"""Progress of a sweep on ``stream``: a bar on a terminal, plain lines in a log.
 
     Shows scenes done / total (the resumed ones included), failures (rows with status
@@ -123,21 +123,14 @@ class SweepProgress:
         width: int = 30,
         every_s: float = 60.0,
     ):
-        self.stream = sys.stderr if stream is None else stream
-        if tty is None:
-            isatty = getattr(self.stream, "isatty", None)
-            tty = bool(isatty()) if callable(isatty) else False
-        self.tty = tty
+        super().__init__(stream, tty, width)
         self.total = total
         self.done = done
         self.computed = 0
         self.failures = failures
-        self.width = width
         self.every_s = every_s
-        self._t0 = time.perf_counter()
         self._last_line = self._t0
         self._next_step = done + max(1, total // 20)
-        self._drawn = False
 
     @property
     def rate(self) -> float:
@@ -178,13 +171,6 @@ class SweepProgress:
             self._last_line = now
             self.stream.write(f"  {self.line()}\n")
             self.stream.flush()
-
-    def close(self) -> None:
-        """End the bar's line (terminal only)."""
-        if self.tty and self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self._drawn = False
 
 
 def _is_failure(row: dict) -> bool:
