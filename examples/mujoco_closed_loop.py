@@ -43,7 +43,7 @@ def build_physics(robot: pinavoid.Robot, sphere: Sphere) -> tuple[mujoco.MjModel
     ).replace("</mujoco>", f"  <actuator>\n{servos}\n  </actuator>\n</mujoco>")
     model = mujoco.MjModel.from_xml_string(xml)
     # contacts only between the robot and the sphere (overlapping link capsules would push)
-    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
     model.geom_contype[:] = 1
     model.geom_conaffinity[:] = 0
     model.geom_contype[sid] = 0
@@ -74,7 +74,7 @@ def run(robot: pinavoid.Robot, options: SolverOptions, seconds: float, sphere_pa
     """One closed-loop run; the numbers the example prints."""
     sphere = Sphere(sphere_path(0.0), 0.05, name="sphere")
     model, data = build_physics(robot, sphere)
-    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle0")
     caps = [
         mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"cap{i}")
         for i in range(len(robot.capsules))
