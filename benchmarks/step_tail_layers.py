@@ -2,7 +2,7 @@
 
 The panda pose step with one sphere (the bench's ``panda_pose_1_spheres/core`` case) is timed
 twice in the same interleaved random rounds: through the public ``AvoidanceSolver.step`` and as
-the raw ``Core.step_checked`` call on preallocated arrays (positions and velocities of every
+the raw ``Core.step_fast`` call on preallocated arrays (positions and velocities of every
 recorded sample computed before timing), beside two Python-backend rows (the working sets that
 evict caches in ``pinavoid bench``) and the timer floor (``zlib.crc32`` of 64 KiB)::
 
@@ -52,9 +52,9 @@ def main() -> None:
 
         def raw(k, core=core, qs=qs, xds=xds, pos=pos, vel=vel, dq=dq):
             i = k % len(qs)
-            return core._step_checked(qs[i], xds[i], pos[i], vel[i], dq, core.diag, core._vel_flat)
+            return core.core.step_fast(qs[i], xds[i], pos[i], vel[i], 0.0, False, dq)
 
-        methods["raw Core.step_checked"] = raw
+        methods["raw Core.step_fast"] = raw
     methods["timer floor"] = timer_floor()
     names = list(methods)
     rng = np.random.default_rng(1)

@@ -319,7 +319,7 @@ def _runs():
 
 
 # The plain pseudo-inverse crossing the singularity is chaotic: near sigma_min -> 0 its 1/sigma
-# amplifies the round-off difference of the two SVDs (LAPACK's gesdd and Eigen's Jacobi) until
+# amplifies the round-off difference of the two SVDs (LAPACK's gesdd and the core's one-sided Jacobi) until
 # the runs part (here after step ~3340 of 3400,
 # once sigma_min < 0.01: 1e-15 apart at step 3340, 1e-12 at 3360, 0.3 rad at the end). Every damped run agrees throughout.
 DIVERGES = {("paper_singularity", "before")}

@@ -108,3 +108,77 @@ def test_an_integer_time_beyond_the_float_range_is_invalid_input(r3, backend):
     a = solver.step(r3.q0, np.array([0.01, 0.0]), None, 2).dq  # an int time in range runs
     b = solver.step(r3.q0, np.array([0.01, 0.0]), None, 2.0).dq
     np.testing.assert_array_equal(a, b)
+
+
+def _same_diagnostics(a: StepDiagnostics, b: StepDiagnostics) -> None:
+    """Field by field, exactly (NaN equal to NaN; arrays elementwise)."""
+    for f in StepDiagnostics._fields:
+        x, y = getattr(a, f), getattr(b, f)
+        if f == "closest":
+            assert (x is None) == (y is None)
+            if x is not None:
+                for g in PairDistance._fields:
+                    np.testing.assert_array_equal(getattr(x, g), getattr(y, g), err_msg=g)
+        elif f == "state":
+            assert x.t == y.t
+            np.testing.assert_array_equal(x.dq, y.dq)
+            np.testing.assert_array_equal(x.obstacle_velocity, y.obstacle_velocity)
+        else:
+            assert x == y or (x != x and y != y), (f, x, y)
+
+
+@pytest.mark.parametrize(
+    "options", [SolverOptions(), SolverOptions(**PAPER_LAW)], ids=["default", "paper"]
+)
+def test_diagnostics_read_late_are_those_of_their_step(panda, options):
+    """The fast path builds the records when they are read: after other steps, they must
+    still be the step's own (a snapshot, not the core's reused buffers)."""
+    solver = AvoidanceSolver(panda, "pose", options)
+    if solver.backend != "core":
+        pytest.skip(f"the core does not run these options: {solver.fallback_reason}")
+    rng = np.random.default_rng(11)
+    q = panda.q0.copy()
+    xdot = np.array([0.05, 0.0, 0.02, 0.0, 0.1, 0.0])
+    steps = []
+    for k in range(6):
+        qk = q + 0.05 * rng.standard_normal(q.shape)
+        obs = ObstacleSet([_near_sphere(panda, qk, 0.3 * rng.standard_normal(3))])
+        steps.append((qk, obs, 0.01 * k, solver.step(qk, xdot, obs, 0.01 * k)))
+    assert all(r._diagnostics is None for *_, r in steps)  # nothing built yet
+    for qk, obs, t, late in steps:
+        now = solver.step(qk, xdot, obs, t)  # the same step again, read at once
+        _same_diagnostics(late.diagnostics, now.diagnostics)
+        np.testing.assert_array_equal(late.dq, now.dq)
+        assert late.diagnostics is late.diagnostics  # built once
+        assert late.diagnostics.state.dq is late.dq
+    d = steps[-1][3].diagnostics
+    assert d.closest is not None and d.n_active >= 1
+    if options.feedforward_time_constant > 0:  # the snapshot carries the filtered velocities
+        assert d.state.obstacle_velocity.shape == (1, 3)
+        assert np.any(d.state.obstacle_velocity != 0.0)
+
+
+def test_step_result_behaves_as_a_record(panda):
+    import pickle
+
+    solver = AvoidanceSolver(panda, "pose")
+    obs = ObstacleSet([_near_sphere(panda, panda.q0, [0.1, 0.0, 0.0])])
+    res = solver.step(panda.q0, np.full(6, 0.05), obs, 0.0)
+    dq, diag = res  # unpacks as (dq, diagnostics)
+    assert dq is res.dq and diag is res.diagnostics and len(res) == 2
+    assert res[0] is dq and res[1] is diag and res[-1] is diag
+    assert res._asdict() == {"dq": dq, "diagnostics": diag}
+    with pytest.raises(AttributeError, match="read-only"):
+        res.dq = np.zeros(7)
+    with pytest.raises(AttributeError):
+        res.diagnostics = diag
+    back = pickle.loads(pickle.dumps(res))
+    np.testing.assert_array_equal(back.dq, dq)
+    _same_diagnostics(back.diagnostics, diag)
+    other = res._replace(dq=np.zeros(7))
+    assert type(other) is StepResult and other.diagnostics is diag and not np.any(other.dq)
+    with pytest.raises(ValueError, match="valid"):
+        res._replace(speed=1.0)
+    assert "StepResult(dq=" in repr(res)
+    eager = StepResult(dq, diag)  # what the Python step builds
+    assert eager.diagnostics is diag and tuple(eager) == (dq, diag)

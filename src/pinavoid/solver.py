@@ -368,16 +368,92 @@ class StepDiagnostics(NamedTuple):
     state: SolverState | None = None
 
 
-class StepResult(NamedTuple):
+class StepResult:
     """Joint velocity and diagnostics of one step.
+
+    A record of two fields that unpacks like a tuple (``dq, diagnostics = result``). The
+    compiled step keeps its diagnostics as plain numbers and builds the
+    :class:`StepDiagnostics` (and its :class:`~pinavoid.distance.PairDistance`) the first time
+    ``diagnostics`` is read, so a loop that only uses ``dq`` does not pay for the records;
+    the values are those of the step, whenever they are read.
 
     Attributes:
         dq: joint velocity, shape (nv,) [rad/s].
         diagnostics: a :class:`StepDiagnostics` (its ``state`` feeds the next step).
     """
 
-    dq: np.ndarray
-    diagnostics: StepDiagnostics
+    __slots__ = ("_diagnostics", "_pending", "dq")
+    _fields = ("dq", "diagnostics")
+
+    def __init__(self, dq: np.ndarray, diagnostics: StepDiagnostics):
+        _set_dq(self, dq)
+        _set_diagnostics(self, diagnostics)
+        _set_pending(self, None)
+
+    @classmethod
+    def _lazy(cls, dq: np.ndarray, build, args: tuple) -> StepResult:
+        """A result whose diagnostics are ``build(*args)``, built when first read."""
+        r = _new(cls)
+        _set_dq(r, dq)
+        _set_diagnostics(r, None)
+        _set_pending(r, (build, args))
+        return r
+
+    @property
+    def diagnostics(self) -> StepDiagnostics:
+        """The step's :class:`StepDiagnostics` (built on first read, then kept)."""
+        d = self._diagnostics
+        if d is None:
+            build, args = self._pending
+            d = build(*args)
+            _set_diagnostics(self, d)
+            _set_pending(self, None)
+        return d
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"StepResult is read-only (cannot set {name!r})")
+
+    def __iter__(self):
+        yield self.dq
+        yield self.diagnostics
+
+    def __len__(self) -> int:
+        return 2
+
+    def __getitem__(self, i):
+        return (self.dq, self.diagnostics)[i]
+
+    def __repr__(self) -> str:
+        return f"StepResult(dq={self.dq!r}, diagnostics={self.diagnostics!r})"
+
+    def __eq__(self, other):
+        if not isinstance(other, StepResult):
+            return NotImplemented
+        return bool(np.array_equal(self.dq, other.dq)) and self.diagnostics == other.diagnostics
+
+    __hash__ = None  # like a tuple of arrays: not hashable
+
+    def __reduce__(self):
+        return (StepResult, (self.dq, self.diagnostics))
+
+    def _asdict(self) -> dict:
+        """``{"dq": ..., "diagnostics": ...}``."""
+        return {"dq": self.dq, "diagnostics": self.diagnostics}
+
+    def _replace(self, **changes) -> StepResult:
+        """A copy with ``dq`` and/or ``diagnostics`` replaced."""
+        unknown = set(changes) - set(self._fields)
+        if unknown:
+            raise ValueError(f"unknown StepResult fields {sorted(unknown)}; valid: {self._fields}")
+        d = self._asdict()
+        d.update(changes)
+        return StepResult(d["dq"], d["diagnostics"])
+
+
+_new = object.__new__
+_set_dq = StepResult.dq.__set__
+_set_diagnostics = StepResult._diagnostics.__set__
+_set_pending = StepResult._pending.__set__
 
 
 # --------------------------------------------------------------------------- pieces

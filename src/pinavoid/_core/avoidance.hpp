@@ -13,7 +13,8 @@
 #include <vector>
 
 #include <Eigen/Dense>
-#include <Eigen/SVD>
+
+#include "svd.hpp"
 
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
@@ -188,34 +189,22 @@ inline bool joint_limit_velocity(const Vec& q, const Vec& lo, const Vec& hi, dou
   return any;
 }
 
-/// Thin SVDs of every row count met so far (created once per size, reused afterwards), each
-/// with an input buffer of its size: JacobiSVD::compute takes a plain matrix, so a block
-/// argument would otherwise be copied into a fresh temporary.
+/// Thin SVDs (ThinSvd) of every row count met so far, created once per size and reused.
 class SvdPool {
  public:
   explicit SvdPool(Index cols = 0) : cols_(cols) {}
   template <typename Derived>
-  const Eigen::JacobiSVD<Mat>& compute(const Eigen::MatrixBase<Derived>& M) {
+  const ThinSvd& compute(const Eigen::MatrixBase<Derived>& M) {
     const Index rows = M.rows();
     if (static_cast<Index>(pool_.size()) <= rows) pool_.resize(rows + 1);
     auto& slot = pool_[rows];
-    if (!slot) {
-      slot = std::make_unique<Slot>();
-      slot->svd = Eigen::JacobiSVD<Mat>(rows, cols_, Eigen::ComputeThinU | Eigen::ComputeThinV);
-      slot->input.resize(rows, cols_);
-    }
-    slot->input = M;
-    slot->svd.compute(slot->input);
-    return slot->svd;
+    if (!slot) slot = std::make_unique<ThinSvd>(rows, cols_);
+    return slot->compute(M);
   }
 
  private:
-  struct Slot {
-    Eigen::JacobiSVD<Mat> svd;
-    Mat input;
-  };
   Index cols_;
-  std::vector<std::unique_ptr<Slot>> pool_;
+  std::vector<std::unique_ptr<ThinSvd>> pool_;
 };
 
 // ------------------------------------------------------------------ workspace
@@ -223,7 +212,7 @@ class SvdPool {
 struct AvoidanceData {
   explicit AvoidanceData(const AvoidanceModel& am)
       : J6(6, am.nv), Jj(6, am.nv), J(am.task_dim, am.nv), JP(am.task_dim, am.nv),
-        svd_task(am.task_dim, am.nv, Eigen::ComputeThinU | Eigen::ComputeThinV),
+        svd_task(am.task_dim, am.nv),
         svd_pool(am.nv), eye(Mat::Identity(am.nv, am.nv)), P(am.nv, am.nv), PN(am.nv, am.nv),
         dq_task(am.nv), dq(am.nv), tmp(am.nv), v_lim(am.nv), h(am.nv), dq_avoid(am.nv),
         dq_t(am.nv), dq_safe(am.nv), coef(am.nv), qbuf(am.nv), e_task(am.task_dim),
@@ -257,7 +246,7 @@ struct AvoidanceData {
   }
 
   Mat J6, Jj, J, JP;
-  Eigen::JacobiSVD<Mat> svd_task;
+  ThinSvd svd_task;
   SvdPool svd_pool;
   Vec S, f, finv, utx;
   Mat eye, P, PN;

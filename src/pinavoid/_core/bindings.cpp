@@ -7,6 +7,8 @@
 
 #include <boost/python.hpp>
 
+#include <cstring>
+
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
@@ -72,6 +74,37 @@ Options options_from_dict(const nb::dict& d) {
   num("rank_tol", o.rank_tol);
   return o;
 }
+
+/// A C-contiguous float64 array of a given shape, read through the buffer protocol (what
+/// numpy exports without a Python call: cheaper than a DLPack import on every step).
+/// `ok()` is false (and no Python error is set) for anything else.
+class F64Buffer {
+ public:
+  F64Buffer(nb::handle h, Index rows, Index cols, bool writable) {
+    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(h.ptr(), &view_, flags) != 0) {
+      PyErr_Clear();
+      return;
+    }
+    held_ = true;
+    const char* f = view_.format;
+    const bool dbl = f && (f[0] == 'd' || ((f[0] == '<' || f[0] == '=' || f[0] == '@') && f[1] == 'd'));
+    const bool shape = cols < 0 ? (view_.ndim == 1 && view_.shape[0] == rows)
+                                : (view_.ndim == 2 && view_.shape[0] == rows && view_.shape[1] == cols);
+    ok_ = dbl && view_.itemsize == 8 && shape;
+  }
+  ~F64Buffer() {
+    if (held_) PyBuffer_Release(&view_);
+  }
+  F64Buffer(const F64Buffer&) = delete;
+  F64Buffer& operator=(const F64Buffer&) = delete;
+  bool ok() const { return ok_; }
+  double* data() const { return static_cast<double*>(view_.buf); }
+
+ private:
+  Py_buffer view_{};
+  bool held_ = false, ok_ = false;
+};
 
 /// One solver's compiled state: the shared Pinocchio model/data, the avoidance model, the
 /// workspace and the current obstacles.
@@ -187,6 +220,7 @@ class Core {
     obs.bounding_radii = bounding_radii;
     obs_ = std::move(obs);
     ad_->reserve(am_, K);
+    pos_.resize(K, 3);
   }
 
   /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t, prev_dq:
@@ -206,21 +240,39 @@ class Core {
     return out_state(vel_out);
   }
 
-  /// The step for the public API: 0 after a step, or 1 (wrong sizes), 2 (q not finite),
-  /// 3 (xdot not finite) without one, so Python raises its own validation errors; 0 + 8 when
-  /// the state carries filtered velocities (in vel_out).
-  int step_checked(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
-                   const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-                   Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag, Eigen::Ref<Vec> vel_out) {
-    if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
-        vel_out.size() != 3 * obs_.size())
-      return 1;
-    if (!q.allFinite()) return 2;
-    if (!xdot.allFinite()) return 3;
+  /// The public step's fast path (CoreStep.try_step): the obstacles' centres at t = 0 and
+  /// velocities, c0 and v0 (K, 3), placed at c0 + v0 t when `moving` (ObstacleSet.positions,
+  /// the same floating-point operations) or at c0; every array a C-contiguous float64 one of
+  /// the right shape (read through the buffer protocol, no conversion). Returns None without a
+  /// step (another type, wrong sizes, q or xdot not finite: the validated Python path then
+  /// converts or raises its own errors), else the step's
+  /// diagnostics as bytes: the DIAG_SIZE doubles of the layout, followed by the 3K filtered
+  /// obstacle velocities (row by row) when the step's state carries them. One small Python
+  /// object per step, which the records are built from when they are read.
+  nb::object step_fast(nb::handle q_in, nb::handle xdot_in, nb::handle c0_in, nb::handle v0_in,
+                       double t, bool moving, nb::handle dq_in) {
+    const Index K = obs_.size();
+    const F64Buffer qb(q_in, model_.nq, -1, false), xb(xdot_in, am_.task_dim, -1, false),
+        cb(c0_in, K, 3, false), vb(v0_in, K, 3, false), db(dq_in, am_.nv, -1, true);
+    if (!(qb.ok() && xb.ok() && cb.ok() && vb.ok() && db.ok())) return nb::none();
+    const Eigen::Map<const Vec> q(qb.data(), model_.nq), xdot(xb.data(), am_.task_dim);
+    if (!q.allFinite() || !xdot.allFinite()) return nb::none();
+    const Eigen::Map<const RowX3> c0(cb.data(), K, 3), v0(vb.data(), K, 3);
+    Eigen::Map<Vec> dq_out(db.data(), am_.nv);
+    if (moving) pos_.noalias() = c0 + v0 * t;  // sized by set_obstacles: no allocation
+    const PosRef pos = moving ? PosRef(pos_) : PosRef(c0);
+    const PosRef vel(v0);
     pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
-                   ad_->u.head(0), dq_out, diag);
-    return out_state(vel_out) ? 8 : 0;
+                   ad_->u.head(0), dq_out, diag_);
+    const size_t n_diag = static_cast<size_t>(kDiagSize) * sizeof(double);
+    if (!ad_->has_vel_ff) return nb::bytes(reinterpret_cast<const char*>(diag_.data()), n_diag);
+    const size_t n_vel = static_cast<size_t>(3 * K) * sizeof(double);
+    PyObject* b = PyBytes_FromStringAndSize(nullptr, static_cast<Py_ssize_t>(n_diag + n_vel));
+    if (!b) throw nb::python_error();
+    char* out = PyBytes_AS_STRING(b);
+    std::memcpy(out, diag_.data(), n_diag);
+    Eigen::Map<RowX3>(reinterpret_cast<double*>(out + n_diag), K, 3) = ad_->vel_ff.topRows(K);
+    return nb::steal(b);
   }
 
   /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
@@ -322,7 +374,17 @@ class Core {
   std::unique_ptr<AvoidanceData> ad_;
   Obstacles obs_;
   Pair pair_;  // min_distance's result
+  Vec diag_ = Vec::Constant(kDiagSize, std::numeric_limits<double>::quiet_NaN());  // step_fast's
+  RowX3 pos_{0, 3};  // step_fast's obstacle positions
 };
+
+/// The thin SVD the step uses (svd.hpp), for tests: (U (m, k), S (k,), V (n, k), sweeps).
+nb::tuple thin_svd(const Eigen::Ref<const Eigen::MatrixXd>& A) {
+  ThinSvd svd(A.rows(), A.cols());
+  svd.compute(A);
+  return nb::make_tuple(Eigen::MatrixXd(svd.matrixU()), Vec(svd.singularValues()),
+                        Eigen::MatrixXd(svd.matrixV()), svd.sweeps());
+}
 
 }  // namespace pinavoid
 
@@ -348,12 +410,12 @@ NB_MODULE(_ext, m) {
       .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
            "dt"_a, "prev_dq"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
            "vel_out"_a.noconvert())
-      .def("step_checked", &Core::step_checked, "q"_a.noconvert(), "xdot"_a.noconvert(),
-           "pos"_a, "vel"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
-           "vel_out"_a.noconvert())
+      .def("step_fast", &Core::step_fast, "q"_a, "xdot"_a, "c0"_a, "v0"_a, "t"_a, "moving"_a,
+           "dq_out"_a)
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def("min_distance", &Core::min_distance, "q"_a, "positions"_a)
       .def_prop_ro("n_narrow", &Core::n_narrow)
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);
+  m.def("thin_svd", &pinavoid::thin_svd, "A"_a);
 }

@@ -32,6 +32,7 @@ _NO_VELOCITY = np.zeros((0, 3))
 _NO_DQ = np.zeros(0)
 _empty = np.empty
 _isfinite = math.isfinite
+_lazy = StepResult._lazy
 #: ``tuple.__new__(Record, values)`` builds a NamedTuple record without running its Python
 #: ``__new__`` (a frame and argument parsing per record: the records are built on every
 #: step). The values must be every field in order: :func:`_check_fields` guards the layouts.
@@ -49,7 +50,6 @@ _FIELDS = {
         "point_link_local", "point_obstacle", "normal", "obstacle_velocity",
     ),
     SolverState: ("t", "dq", "obstacle_velocity"),
-    StepResult: ("dq", "diagnostics"),
 }  # fmt: skip
 
 
@@ -218,9 +218,7 @@ class CoreStep:
         self._obs_set: ObstacleSet | None = None
         self._shape_key: tuple = ()
         # per-call lookups done once: the bound C++ methods, the link names
-        self._step_checked = self.core.step_checked
-        self._pair = self.diag[14:29].reshape(5, 3)  # the closest pair's vectors (a view)
-        self._head, self._tail = self.diag[:14], self.diag[30:34]  # the scalars read (views)
+        self._step_fast = self.core.step_fast
         self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
         self._links = tuple(c.link for c in caps)
         # the core writes the step's filtered obstacle velocities here, (K, 3) and its flat
@@ -284,7 +282,7 @@ class CoreStep:
         filtered = self.core.step(
             q, xdot, pos, vel, prev, has_state, dt, prev_dq, dq, self.diag, self._vel_flat
         )
-        return _record(StepResult, (dq, self.diagnostics(t, dq, 8 if filtered else 0)))
+        return StepResult(dq, self.diagnostics(t, dq, 8 if filtered else 0))
 
     def try_step(self, q, xdot, obstacles, t, state=None) -> StepResult | None:
         """The public step without Python-side validation, or ``None`` to take the checked path.
@@ -304,22 +302,23 @@ class CoreStep:
             return None  # not a number, or an int beyond the float range: the checked path
         if obstacles is not self._obs_set:
             self._use(obstacles)
-        if obstacles.all_static:  # _place, inlined (one frame less per call)
-            pos, vel = obstacles.center0, obstacles.velocity0
-        elif not obstacles._scripted:
-            self._t[()] = t  # a 0-d float64: cheaper in the product than a Python float
-            vel = obstacles.velocity0
-            pos = obstacles.center0 + vel * self._t
-        else:
-            pos, vel = obstacles.positions(t), obstacles.velocities(t)
         dq = _empty(self.nv)
         try:
-            status = self._step_checked(q, xdot, pos, vel, dq, self.diag, self._vel_flat)
+            if obstacles._scripted:  # positions from Python callables
+                snap = self._step_fast(
+                    q, xdot, obstacles.positions(t), obstacles.velocities(t), t, False, dq
+                )
+            else:  # the core places them: c0 + v0 t (as ObstacleSet.positions)
+                snap = self._step_fast(
+                    q, xdot, obstacles.center0, obstacles.velocity0, t,
+                    not obstacles.all_static, dq,
+                )  # fmt: skip
         except TypeError:  # not float64 vectors: let the checked path convert or reject
             return None
-        if status & 7:
+        if snap is None:  # wrong sizes or not finite: the checked path raises the error
             return None
-        return _record(StepResult, (dq, self.diagnostics(t, dq, status)))
+        # the records are built when diagnostics is first read, from the step's bytes
+        return _lazy(dq, _from_bytes, (self._links, snap, t, dq))
 
     def min_distance(self, q: np.ndarray, obs: ObstacleSet, t: float) -> tuple[float, int, int]:
         """The exact minimum link-obstacle distance at ``q`` (the core's screen and Coal).
@@ -346,28 +345,45 @@ class CoreStep:
         self.core.run(np.ascontiguousarray(q0, dtype=float), inputs, rec, report_every, progress)
 
     def diagnostics(self, t: float, dq: np.ndarray, status: int = 0) -> StepDiagnostics:
-        """The :class:`StepDiagnostics` of the last step (at ``t``, velocity ``dq``).
+        """The :class:`StepDiagnostics` of the last :meth:`step` (at ``t``, velocity ``dq``).
 
-        Built from the diagnostics array; ``state`` carries ``t``, ``dq`` and, when
-        ``status & 8`` (the step filtered obstacle velocities), a copy of them, shape (K, 3),
-        else an empty (0, 3) array. Every record is built with :data:`_record` (no Python
-        ``__new__`` per record); the closest pair's five vectors are views of one copy.
+        ``status & 8``: the step filtered obstacle velocities (the state carries a copy).
         """
-        v = self._head.tolist()  # slots 0-13 (not the pair's vectors, read as arrays)
-        closest = None
-        if v[9] == 1.0:
-            li = int(v[11])
-            c = self._pair.copy()  # one copy; the records' vectors are its rows (views)
-            closest = _record(
-                PairDistance,
-                (v[10], self._links[li], li, int(v[12]), int(v[13]), c[0], c[1], c[2], c[3],
-                 c[4]),
-            )  # fmt: skip
         vel = self._vel.copy() if status & 8 else _NO_VELOCITY
-        safety_weight, self_clearance, nonfinite, accel_scale = self._tail.tolist()  # 30-33
-        return _record(
-            StepDiagnostics,
-            (v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8],
-             self_clearance, nonfinite == 1.0, safety_weight, accel_scale,
-             _record(SolverState, (float(t), dq, vel))),
-        )  # fmt: skip
+        return _diagnostics(self._links, self.diag.copy(), t, dq, vel)
+
+
+def _from_bytes(links: tuple, snap: bytes, t: float, dq: np.ndarray) -> StepDiagnostics:
+    """The :class:`StepDiagnostics` of a ``Core.step_fast`` snapshot.
+
+    ``snap``: the diagnostics array, then (when the state carries them) the filtered
+    obstacle velocities, row by row, as float64 bytes.
+    """
+    a = np.frombuffer(snap).copy()  # writable, the step's own
+    vel = a[DIAG_SIZE:].reshape(-1, 3) if a.size > DIAG_SIZE else _NO_VELOCITY
+    return _diagnostics(links, a[:DIAG_SIZE], t, dq, vel)
+
+
+def _diagnostics(links: tuple, diag: np.ndarray, t: float, dq: np.ndarray, vel: np.ndarray):
+    """The :class:`StepDiagnostics` of a step from a copy of its diagnostics array.
+
+    ``diag`` is the core's layout (``avoidance.hpp``: slots 0-13 scalars, 14-28 the closest
+    pair's five vectors, 30-33 scalars); ``links`` the capsules' link names; the state carries
+    ``t``, ``dq`` and ``vel`` (the filtered obstacle velocities, (K, 3), or (0, 3)). Every
+    record is built with :data:`_record` (no Python ``__new__`` per record); the pair's
+    vectors are views of ``diag``, which must be the step's own copy (no scratch memory).
+    """
+    v = diag.tolist()
+    closest = None
+    if v[9] == 1.0:
+        li = int(v[11])
+        c = diag[14:29].reshape(5, 3)
+        closest = _record(
+            PairDistance,
+            (v[10], links[li], li, int(v[12]), int(v[13]), c[0], c[1], c[2], c[3], c[4]),
+        )
+    return _record(
+        StepDiagnostics,
+        (v[0], v[1], v[2], v[3], MODES[int(v[4])], v[5], closest, int(v[6]), v[7], v[8],
+         v[31], v[32] == 1.0, v[30], v[33], _record(SolverState, (float(t), dq, vel))),
+    )  # fmt: skip

@@ -1,0 +1,193 @@
+// pinavoid::ThinSvd: the thin SVD of the step's small matrices (the 6 x nv task Jacobian, the
+// avoidance rows) by one-sided Jacobi rotations, without allocation once sized.
+//
+// Why not Eigen::JacobiSVD: on a 6 x 7 Jacobian it took 5-6 us here (half of the panda step),
+// the one-sided method below 1-1.5 us, with the same (high relative) accuracy: it
+// orthogonalises the columns of A (or of A^T) by plane rotations, so small singular values
+// are computed from the columns themselves, never from a Gram matrix A^T A.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <utility>
+#include <vector>
+
+namespace pinavoid {
+
+/// A = U diag(S) V^T with k = min(m, n) singular values S in decreasing order, U (m, k) and
+/// V (n, k) with orthonormal columns (a column of U or V whose singular value is exactly 0 is
+/// 0). The interface is that of Eigen::JacobiSVD's thin U / V.
+///
+/// Method (Hestenes' one-sided Jacobi): W = A (m >= n) or A^T (m < n), l x k; cyclic sweeps
+/// over the column pairs (p, q) rotate W and R (k x k, from the identity) by the plane
+/// rotation that makes columns p and q orthogonal, until in a whole sweep every pair
+/// satisfies |w_p . w_q| <= eps ||w_p|| ||w_q|| (the pairs in round-robin order; A is first
+/// scaled by a power of two, exactly, to keep the squared norms in range). Then W = U' diag(S) with U' orthonormal and
+/// A (or A^T) = U' diag(S) R^T: for m >= n, U = U' and V = R; for m < n, U = R and V = U'.
+class ThinSvd {
+ public:
+  using Index = Eigen::Index;
+  using Mat = Eigen::MatrixXd;
+  using Vec = Eigen::VectorXd;
+
+  ThinSvd() = default;
+  ThinSvd(Index rows, Index cols) { resize(rows, cols); }
+
+  /// Size the buffers for rows x cols inputs (allocates; compute() of that size does not).
+  void resize(Index rows, Index cols) {
+    const Index k = std::min(rows, cols), l = std::max(rows, cols);
+    W_.resize(l, k);
+    R_.resize(k, k);
+    U_.resize(rows, k);
+    V_.resize(cols, k);
+    S_.resize(k);
+    norm2_.resize(k);
+    order_.resize(static_cast<size_t>(k));
+    // the round-robin order of the k (k - 1) / 2 pairs: k - 1 rounds (k even) of k / 2
+    // disjoint pairs, so consecutive rotations are independent (they overlap in the CPU)
+    pairs_.clear();
+    const Index kk = k + (k % 2);  // an odd k gets a dummy column kk - 1, skipped
+    for (Index round = 0; round + 1 < kk; ++round) {
+      for (Index i = 0; i < kk / 2; ++i) {
+        // the circle method: column kk - 1 fixed, the others rotate
+        const Index x = i == 0 ? kk - 1 : (round + i) % (kk - 1);
+        const Index y = (round + kk - 1 - i) % (kk - 1);
+        // an odd k's dummy pairs stay in their round (as (0, 0), which never rotates)
+        const Index p = std::min(x, y), q = std::max(x, y);
+        if (q < k)
+          pairs_.emplace_back(static_cast<int>(p), static_cast<int>(q));
+        else
+          pairs_.emplace_back(0, 0);
+      }
+    }
+    rounds_ = std::max<Index>(1, kk - 1);
+    tan_.assign(static_cast<size_t>(kk / 2 + 1), 0.0);
+    cos_.assign(static_cast<size_t>(kk / 2 + 1), 1.0);
+    rows_ = rows;
+    cols_ = cols;
+  }
+
+  template <typename Derived>
+  const ThinSvd& compute(const Eigen::MatrixBase<Derived>& A) {
+    const Index m = A.rows(), n = A.cols();
+    if (m != rows_ || n != cols_) resize(m, n);
+    const bool tall = m >= n;
+    const Index k = std::min(m, n), l = std::max(m, n);
+    if (tall)
+      W_ = A;
+    else
+      W_ = A.transpose();
+    // scale by a power of two (exact) so that the largest entry is in [0.5, 1): the squared
+    // column norms neither overflow nor underflow whatever the magnitude of A
+    int e = 0;
+    const double amax = W_.cwiseAbs().maxCoeff();
+    if (amax > 0.0 && std::isfinite(amax)) {
+      std::frexp(amax, &e);
+      W_ *= std::ldexp(1.0, -e);
+    }
+    R_.setIdentity();
+    double* const w = W_.data();
+    double* const r = R_.data();
+    const double eps = std::numeric_limits<double>::epsilon();
+    sweeps_ = 0;
+    for (int sweep = 0; sweep < kMaxSweeps && k > 1; ++sweep) {
+      for (Index j = 0; j < k; ++j) norm2_[j] = W_.col(j).squaredNorm();
+      bool rotated = false;
+      const size_t per_round = pairs_.size() / static_cast<size_t>(rounds_);
+      for (size_t r0 = 0; r0 < pairs_.size(); r0 += per_round) {
+        // the round's rotations first (disjoint pairs: their divisions and square roots are
+        // independent and overlap), then applied
+        for (size_t i = 0; i < per_round; ++i) {
+          const Index p = pairs_[r0 + i].first, q = pairs_[r0 + i].second;
+          if (p == q) {  // an odd k's dummy pair
+            tan_[i] = 0.0;
+            continue;
+          }
+          const double* const wp = w + p * l;
+          const double* const wq = w + q * l;
+          double g = 0.0;
+          for (Index j = 0; j < l; ++j) g += wp[j] * wq[j];
+          const double a = norm2_[p], b = norm2_[q];
+          if (g == 0.0 || std::abs(g) <= eps * std::sqrt(a * b)) {
+            tan_[i] = 0.0;
+            continue;
+          }
+          // the rotation zeroing the off-diagonal entry of [a g; g b] (Rutishauser's formulas)
+          const double zeta = (b - a) / (2.0 * g);
+          const double t = std::copysign(1.0, zeta) / (std::abs(zeta) + std::sqrt(1.0 + zeta * zeta));
+          tan_[i] = t;
+          cos_[i] = 1.0 / std::sqrt(1.0 + t * t);
+          norm2_[p] = a - t * g;
+          norm2_[q] = b + t * g;
+        }
+        for (size_t i = 0; i < per_round; ++i) {
+          const double t = tan_[i];
+          if (t == 0.0) continue;
+          rotated = true;
+          const Index p = pairs_[r0 + i].first, q = pairs_[r0 + i].second;
+          const double c = cos_[i], s = c * t;
+          double* const wp = w + p * l;
+          double* const wq = w + q * l;
+          for (Index j = 0; j < l; ++j) {
+            const double x = wp[j], y = wq[j];
+            wp[j] = c * x - s * y;
+            wq[j] = s * x + c * y;
+          }
+          double* const rp = r + p * k;
+          double* const rq = r + q * k;
+          for (Index j = 0; j < k; ++j) {
+            const double x = rp[j], y = rq[j];
+            rp[j] = c * x - s * y;
+            rq[j] = s * x + c * y;
+          }
+        }
+      }
+      ++sweeps_;
+      if (!rotated) break;
+    }
+    // singular values: the column norms, sorted in decreasing order (stable)
+    for (Index j = 0; j < k; ++j) {
+      norm2_[j] = W_.col(j).norm();
+      order_[static_cast<size_t>(j)] = static_cast<int>(j);
+    }
+    for (Index i = 1; i < k; ++i)
+      for (Index j = i; j > 0 && norm2_[order_[j]] > norm2_[order_[j - 1]]; --j)
+        std::swap(order_[j], order_[j - 1]);
+    Mat& from_w = tall ? U_ : V_;
+    Mat& from_r = tall ? V_ : U_;
+    for (Index j = 0; j < k; ++j) {
+      const int c = order_[static_cast<size_t>(j)];
+      const double sv = norm2_[c];
+      S_[j] = std::ldexp(sv, e);
+      if (sv > 0.0)
+        from_w.col(j) = W_.col(c) / sv;
+      else
+        from_w.col(j).setZero();
+      from_r.col(j) = R_.col(c);
+    }
+    return *this;
+  }
+
+  const Vec& singularValues() const { return S_; }
+  const Mat& matrixU() const { return U_; }
+  const Mat& matrixV() const { return V_; }
+  /// Sweeps of the last compute (the last one rotated nothing).
+  int sweeps() const { return sweeps_; }
+
+  static constexpr int kMaxSweeps = 60;
+
+ private:
+  Mat W_, R_, U_, V_;
+  Vec S_, norm2_;
+  std::vector<int> order_;
+  std::vector<std::pair<int, int>> pairs_;
+  std::vector<double> tan_, cos_;
+  Index rounds_ = 1;
+  Index rows_ = -1, cols_ = -1;
+  int sweeps_ = 0;
+};
+
+}  // namespace pinavoid
