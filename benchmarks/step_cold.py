@@ -19,7 +19,7 @@ import zlib
 import numpy as np
 import pinocchio as pin
 
-from pinavoid.bench.steps import solver_call, step_cases
+from pinavoid.bench.steps import step_cases
 from pinavoid.solver import AvoidanceSolver
 
 

@@ -31,7 +31,7 @@ def main() -> None:
     bufs = {s: memoryview(bytes(rng.integers(0, 256, s, dtype=np.uint8))) for s in SIZES}
     crc, clock = zlib.crc32, time.perf_counter
     wall = {s: [] for s in SIZES}
-    for r in range(a.rounds):
+    for _ in range(a.rounds):
         for j in rng.permutation(len(SIZES)):
             s = SIZES[j]
             b = bufs[s]
