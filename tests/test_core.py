@@ -508,6 +508,48 @@ def test_min_distance_is_the_brute_force_minimum(robot_name, r3, panda, xarm7):
         solver._core.core.min_distance(np.full(robot.nq, np.nan), obs.positions(0.0))
 
 
+@pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
+def test_closest_pair_matches_the_python_screen(robot_name, r3, panda, xarm7):
+    """``AvoidanceSolver.closest_pair`` on the core: the Python screen's pair, every field."""
+    robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
+    rng = np.random.default_rng(zlib.crc32(f"pair:{robot_name}".encode()))
+    task = "position" if robot_name != "planar_3r" else "planar"
+    core = AvoidanceSolver(robot, task)
+    py = AvoidanceSolver(robot, task, backend="python")
+    assert core.backend == "core" and py.backend == "python"
+    lo, hi = robot.position_limits
+    data = robot.model.createData()
+    for i in range(30):
+        q = rng.uniform(lo, hi)
+        pin.forwardKinematics(robot.model, data, q)
+        pin.updateFramePlacements(robot.model, data)
+        near = _random_obstacles(robot, data, rng, n_max=4)
+        far = [
+            Sphere(center=rng.normal(size=3), radius=0.05, velocity=rng.normal(size=3))
+            for _ in range(int(rng.integers(0, 5)))
+        ]
+        obs = ObstacleSet(near + far if i % 2 else far + near)
+        t = float(rng.uniform(0.0, 1.0))
+        a, b = core.closest_pair(q, obs, t), py.closest_pair(q, obs, t)
+        if len(obs) == 0:
+            assert a is None and b is None
+            continue
+        every = _brute_distances(robot, data, obs, t)
+        tol = 1e-9 if b.distance < 0.0 else 1e-12  # EPA in penetration: see _tolerance
+        assert abs(a.distance - every[0][0]) <= tol
+        if len(every) > 1 and every[1][0] - every[0][0] <= tol:
+            continue  # a tie: either pair is right
+        assert (a.link, a.link_index, a.joint_id, a.obstacle_index) == (
+            b.link, b.link_index, b.joint_id, b.obstacle_index
+        )  # fmt: skip
+        for f in ("distance", "point_link", "point_link_local", "point_obstacle", "normal"):
+            np.testing.assert_allclose(getattr(a, f), getattr(b, f), rtol=0, atol=tol, err_msg=f)
+        np.testing.assert_array_equal(a.obstacle_velocity, b.obstacle_velocity)
+    assert core.closest_pair(q, None) is None and py.closest_pair(q, []) is None
+    with pytest.raises(pinavoid.ConfigurationError):
+        core.closest_pair(np.full(robot.nq, np.nan), obs)
+
+
 # ---------------------------------------------------------------- selection and errors
 def test_every_scenario_law_runs_in_the_core(panda, r3):
     """Every option set of the shipped scenarios, the defaults, and acceleration limits."""

@@ -182,3 +182,41 @@ def test_step_result_behaves_as_a_record(panda):
     assert "StepResult(dq=" in repr(res)
     eager = StepResult(dq, diag)  # what the Python step builds
     assert eager.diagnostics is diag and tuple(eager) == (dq, diag)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [SolverOptions(), SolverOptions(max_joint_acceleration=5.0), SolverOptions(**PAPER_LAW)],
+    ids=["default", "accel", "paper"],
+)
+def test_a_step_with_a_state_takes_the_fast_path_and_matches_the_checked_one(panda, options):
+    """The fast path with a state (every Controller tick) against the validated path of the
+    same core: a list q cannot take the fast path, so both paths run the same step."""
+    solver = AvoidanceSolver(panda, "pose", options)
+    if solver.backend != "core":
+        pytest.skip(f"the core does not run these options: {solver.fallback_reason}")
+    rng = np.random.default_rng(5)
+    q = panda.q0.copy()
+    xdot = np.array([0.05, -0.02, 0.02, 0.0, 0.1, 0.0])
+    state = None
+    for k in range(8):
+        qk = q + 0.05 * rng.standard_normal(q.shape)
+        obs = ObstacleSet([_near_sphere(panda, qk, 0.3 * rng.standard_normal(3))])
+        t = 0.004 * k
+        fast = solver.step(qk, xdot, obs, t, state)
+        assert fast._diagnostics is None  # the fast path: records not built yet
+        checked = solver.step(qk.tolist(), xdot, obs, t, state)
+        assert checked._diagnostics is not None  # the validated path builds them
+        np.testing.assert_array_equal(fast.dq, checked.dq)
+        _same_diagnostics(fast.diagnostics, checked.diagnostics)
+        # the next state: the executed velocity (here a smaller one, as a clamp would give)
+        state = fast.diagnostics.state._replace(dq=0.5 * fast.dq)
+    if options.max_joint_acceleration is not None:
+        assert fast.diagnostics.accel_scale <= 1.0
+    # invalid states still raise the validated path's errors
+    with pytest.raises(pinavoid.InvalidInput, match="state.dq"):
+        solver.step(q, xdot, obs, 0.1, state._replace(dq=np.full(7, np.nan)))
+    with pytest.raises(pinavoid.InvalidInput, match="state.dq"):
+        solver.step(q, xdot, obs, 0.1, state._replace(dq=np.zeros(3)))
+    with pytest.raises(pinavoid.InvalidInput, match="state"):
+        solver.step(q, xdot, obs, 0.1, (0.0, np.zeros(7), np.zeros((0, 3))))

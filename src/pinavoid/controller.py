@@ -55,6 +55,7 @@ import pinocchio as pin
 from ._validate import finite_float, finite_vector, positive
 from .distance import PairDistance
 from .errors import InvalidInput
+from .limits import _clamp_step_q
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 from .solver import TASK_KINDS, AvoidanceSolver, SolverOptions, SolverState, StepDiagnostics
@@ -289,6 +290,10 @@ class Controller:
             ``xdot`` shape (m,) [m/s, rad/s], the position error [m] and the orientation
             error [rad] (``nan`` for what the target does not set).
         """
+        return self._command(self.robot.check_q(q), target)
+
+    def _command(self, q: np.ndarray, target: Target) -> tuple[np.ndarray, float, float]:
+        """:meth:`command` for a validated ``q``."""
         if not isinstance(target, Target):
             raise InvalidInput("target", f"expected a Target, got {type(target).__name__}")
         m = self.solver.task_dim
@@ -303,7 +308,9 @@ class Controller:
             xdot = target.feedforward.copy()
         if target.rotation is not None and self.task != "pose":
             raise InvalidInput("target.rotation", f"needs the 'pose' task, not {self.task!r}")
-        M = self.robot.frame_placement(q)
+        robot = self.robot
+        pin.forwardKinematics(robot.model, robot.data, q)
+        M = pin.updateFramePlacement(robot.model, robot.data, robot.ee_frame_id)
         p_err = r_err = math.nan
         K = target.gain
         if target.position is not None:
@@ -385,24 +392,25 @@ class Controller:
             raise InvalidInput(
                 "t", f"must increase from tick to tick, got {t} after {self._t_prev}"
             )
-        xdot, p_err, r_err = self.command(q, target)
+        xdot, p_err, r_err = self._command(q, target)
         obs = self.sensed(t, obstacle_positions, obstacle_velocities)
         dq, diag = self.solver.step(q, xdot, obs, t, self.state)
         dq_out = dq
         if self.enforce_position_limits:
             if self._brake:
                 dq_out = self._braked(q, dq_out)
-            dq_out = self.robot.clamp_step(q, dq_out, self.dt)
+            # the solver's dq is a finite (nv,) float64 vector: no re-validation
+            dq_out = _clamp_step_q(self.robot.model, q, dq_out, self.dt, self.robot.dof_limits)
         clamped = bool(np.any(dq_out != dq))
         # the executed velocity is what the next tick's acceleration limit starts from
         self.state = diag.state._replace(dq=dq_out) if diag.state is not None else None
         q_next = np.asarray(pin.integrate(self.robot.model, q, dq_out * self.dt))
         if self.enforce_position_limits:
             q_next = self.robot.clip_to_limits(q_next)  # rounding in q + dq*dt only
-        # the exact clearance, also when no pair is within d1 (the solver's data holds q)
+        # the exact clearance, also when no pair is within d1 (in C++ on the core)
         pair = diag.closest
         if pair is None and len(obs):
-            pair, _ = self.solver.screen.closest(self.solver.data, obs, t)
+            pair = self.solver._closest_pair(q, obs, t)
         clearance = pair.distance if pair is not None else math.inf
         self._t_prev = t
         self.tick += 1

@@ -229,7 +229,11 @@ def clamp_step_q(model: pin.Model, q, dq, dt: float, limits: DofLimits | None = 
         raise InvalidInput("dq", f"expected finite shape ({model.nv},), got {dq.shape}")
     if not dt > 0 or not np.isfinite(dt):
         raise InvalidInput("dt", f"must be finite and > 0, got {dt!r}")
-    lim = dof_limits(model) if limits is None else limits
+    return _clamp_step_q(model, q, dq, dt, dof_limits(model) if limits is None else limits)
+
+
+def _clamp_step_q(model: pin.Model, q: np.ndarray, dq: np.ndarray, dt: float, lim: DofLimits):
+    """:func:`clamp_step_q` on validated inputs (float64 arrays of the right shapes)."""
     b = lim.bounded
     if not b.any():
         return dq.copy()

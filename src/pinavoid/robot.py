@@ -264,7 +264,9 @@ class Robot:
 
     @property
     def _has_lie_joints(self) -> bool:
-        return self.model.nq != self.model.nv or any(j.nq != j.nv for j in self.model.joints[1:])
+        # a joint has nq >= nv (nq > nv: continuous, spherical, free), so any such joint
+        # makes the model's nq exceed its nv (mimic joints add 0 to both)
+        return self.model.nq != self.model.nv
 
     @property
     def dof_names(self) -> list[str]:

@@ -871,6 +871,41 @@ class AvoidanceSolver:
             self.model, self.data, self.robot.ee_frame_id, pin.LOCAL_WORLD_ALIGNED
         ).reshape(6, -1)[self.rows]
 
+    def closest_pair(
+        self,
+        q,
+        obstacles: ObstacleSet | Sequence[Obstacle] | Obstacle | None = None,
+        t: float = 0.0,
+    ) -> PairDistance | None:
+        """The exact closest (link, obstacle) pair at ``q``, whatever its distance.
+
+        The screen's branch and bound (link-frame lower bounds, Coal in their order until
+        the next bound exceeds the best): in C++ on the core, :meth:`DistanceScreen.closest
+        <pinavoid.distance.DistanceScreen.closest>` on the Python step. Leaves the forward
+        kinematics of ``q`` in :attr:`data`.
+
+        Args:
+            q: configuration, shape (nq,).
+            obstacles: obstacles (list, one, or an :class:`ObstacleSet`).
+            t: time [s] (places moving obstacles).
+
+        Returns:
+            The :class:`~pinavoid.distance.PairDistance`, or ``None`` without obstacles.
+        """
+        q = self.robot.check_q(q)
+        t = finite_float("t", t)
+        return self._closest_pair(q, as_obstacle_set(obstacles), t)
+
+    def _closest_pair(self, q: np.ndarray, obs: ObstacleSet, t: float) -> PairDistance | None:
+        """:meth:`closest_pair` on validated inputs."""
+        if len(obs) == 0 or self.screen.n_links == 0:
+            return None
+        if self._core is not None:
+            return self._core.closest_pair(q, obs, t)
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        return self.screen.closest(self.data, obs, t)[0]
+
     def task_position(self, q) -> np.ndarray:
         """End-effector position at ``q``, shape (3,) [m]."""
         return self.robot.ee_position(q)

@@ -80,7 +80,11 @@ Options options_from_dict(const nb::dict& d) {
 /// `ok()` is false (and no Python error is set) for anything else.
 class F64Buffer {
  public:
+  static constexpr Index kAnyRows = -1;
+  /// rows == kAnyRows: any number of rows (cols >= 0); cols < 0: a vector of `rows`; a null
+  /// handle gives a buffer that is not ok().
   F64Buffer(nb::handle h, Index rows, Index cols, bool writable) {
+    if (!h.is_valid()) return;
     const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
     if (PyObject_GetBuffer(h.ptr(), &view_, flags) != 0) {
       PyErr_Clear();
@@ -89,8 +93,10 @@ class F64Buffer {
     held_ = true;
     const char* f = view_.format;
     const bool dbl = f && (f[0] == 'd' || ((f[0] == '<' || f[0] == '=' || f[0] == '@') && f[1] == 'd'));
-    const bool shape = cols < 0 ? (view_.ndim == 1 && view_.shape[0] == rows)
-                                : (view_.ndim == 2 && view_.shape[0] == rows && view_.shape[1] == cols);
+    const bool shape =
+        cols < 0 ? (view_.ndim == 1 && view_.shape[0] == rows)
+                 : (view_.ndim == 2 && (rows == kAnyRows || view_.shape[0] == rows) &&
+                    view_.shape[1] == cols);
     ok_ = dbl && view_.itemsize == 8 && shape;
   }
   ~F64Buffer() {
@@ -100,6 +106,7 @@ class F64Buffer {
   F64Buffer& operator=(const F64Buffer&) = delete;
   bool ok() const { return ok_; }
   double* data() const { return static_cast<double*>(view_.buf); }
+  Index rows() const { return view_.ndim ? static_cast<Index>(view_.shape[0]) : 0; }
 
  private:
   Py_buffer view_{};
@@ -251,28 +258,16 @@ class Core {
   /// object per step, which the records are built from when they are read.
   nb::object step_fast(nb::handle q_in, nb::handle xdot_in, nb::handle c0_in, nb::handle v0_in,
                        double t, bool moving, nb::handle dq_in) {
-    const Index K = obs_.size();
-    const F64Buffer qb(q_in, model_.nq, -1, false), xb(xdot_in, am_.task_dim, -1, false),
-        cb(c0_in, K, 3, false), vb(v0_in, K, 3, false), db(dq_in, am_.nv, -1, true);
-    if (!(qb.ok() && xb.ok() && cb.ok() && vb.ok() && db.ok())) return nb::none();
-    const Eigen::Map<const Vec> q(qb.data(), model_.nq), xdot(xb.data(), am_.task_dim);
-    if (!q.allFinite() || !xdot.allFinite()) return nb::none();
-    const Eigen::Map<const RowX3> c0(cb.data(), K, 3), v0(vb.data(), K, 3);
-    Eigen::Map<Vec> dq_out(db.data(), am_.nv);
-    if (moving) pos_.noalias() = c0 + v0 * t;  // sized by set_obstacles: no allocation
-    const PosRef pos = moving ? PosRef(pos_) : PosRef(c0);
-    const PosRef vel(v0);
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, vel.topRows(0), false, 0.0,
-                   ad_->u.head(0), dq_out, diag_);
-    const size_t n_diag = static_cast<size_t>(kDiagSize) * sizeof(double);
-    if (!ad_->has_vel_ff) return nb::bytes(reinterpret_cast<const char*>(diag_.data()), n_diag);
-    const size_t n_vel = static_cast<size_t>(3 * K) * sizeof(double);
-    PyObject* b = PyBytes_FromStringAndSize(nullptr, static_cast<Py_ssize_t>(n_diag + n_vel));
-    if (!b) throw nb::python_error();
-    char* out = PyBytes_AS_STRING(b);
-    std::memcpy(out, diag_.data(), n_diag);
-    Eigen::Map<RowX3>(reinterpret_cast<double*>(out + n_diag), K, 3) = ad_->vel_ff.topRows(K);
-    return nb::steal(b);
+    return fast(q_in, xdot_in, c0_in, v0_in, t, moving, dq_in, nullptr, nullptr, 0.0);
+  }
+
+  /// step_fast with the previous step's state (SolverState): its executed velocity prev_dq
+  /// (nv,), finite, its filtered obstacle velocities prev_vel (R, 3) (R != K: none) and
+  /// dt = t - state.t, as Core.step takes them.
+  nb::object step_fast_state(nb::handle q_in, nb::handle xdot_in, nb::handle c0_in,
+                             nb::handle v0_in, double t, bool moving, nb::handle dq_in,
+                             nb::handle prev_dq_in, nb::handle prev_vel_in, double dt) {
+    return fast(q_in, xdot_in, c0_in, v0_in, t, moving, dq_in, &prev_dq_in, &prev_vel_in, dt);
   }
 
   /// The simulation loop (simulate.py): inputs and preallocated outputs as numpy arrays.
@@ -353,6 +348,27 @@ class Core {
     return nb::make_tuple(pair_.distance, pair_.link_index, pair_.obstacle_index);
   }
 
+  /// min_distance with the whole pair: None without capsules or obstacles, else (distance,
+  /// link_index, obstacle_index, joint_id, point_link, point_link_local, point_obstacle,
+  /// normal), the fields of DistanceScreen.closest's PairDistance (the normal from the
+  /// obstacle to the link, with the same fallbacks; point_link_local in the link's frame).
+  nb::object closest_pair(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
+    if (q.size() != model_.nq || pos.rows() != obs_.size())
+      throw nb::value_error("closest_pair: q must have size nq and positions one row per obstacle");
+    if (!q.allFinite() || !pos.allFinite())
+      throw nb::value_error("closest_pair: q and the positions must be finite");
+    pinocchio::forwardKinematics(model_, data_, q);
+    internal::capsule_frames(am_, *ad_, data_);
+    ad_->n_narrow = 0;
+    if (!internal::closest_any(am_, *ad_, obs_, pos, pair_)) return nb::none();
+    const LinkCapsule& c = am_.capsules[pair_.link_index];
+    const Vec3 local =
+        pinocchio::updateFramePlacement(model_, data_, c.frame_id).actInv(pair_.point_link);
+    return nb::make_tuple(pair_.distance, pair_.link_index, pair_.obstacle_index, c.joint_id,
+                          Vec3(pair_.point_link), local, Vec3(pair_.point_obstacle),
+                          Vec3(pair_.normal));
+  }
+
   /// Coal calls of the last min_distance (or step).
   int n_narrow() const { return ad_->n_narrow; }
 
@@ -367,6 +383,41 @@ class Core {
   Index n_obstacles() const { return obs_.size(); }
 
  private:
+  nb::object fast(nb::handle q_in, nb::handle xdot_in, nb::handle c0_in, nb::handle v0_in,
+                  double t, bool moving, nb::handle dq_in, const nb::handle* prev_dq_in,
+                  const nb::handle* prev_vel_in, double dt) {
+    const Index K = obs_.size();
+    const F64Buffer qb(q_in, model_.nq, -1, false), xb(xdot_in, am_.task_dim, -1, false),
+        cb(c0_in, K, 3, false), vb(v0_in, K, 3, false), db(dq_in, am_.nv, -1, true);
+    if (!(qb.ok() && xb.ok() && cb.ok() && vb.ok() && db.ok())) return nb::none();
+    const Eigen::Map<const Vec> q(qb.data(), model_.nq), xdot(xb.data(), am_.task_dim);
+    if (!q.allFinite() || !xdot.allFinite()) return nb::none();
+    const bool has_state = prev_dq_in != nullptr;
+    const F64Buffer pdb(has_state ? *prev_dq_in : nb::handle(), am_.nv, -1, false);
+    const F64Buffer pvb(has_state ? *prev_vel_in : nb::handle(), F64Buffer::kAnyRows, 3, false);
+    if (has_state && !(pdb.ok() && pvb.ok())) return nb::none();
+    const Eigen::Map<const Vec> prev_dq(has_state ? pdb.data() : nullptr, has_state ? am_.nv : 0);
+    if (!prev_dq.allFinite()) return nb::none();  // the state's dq: the checked path's error
+    const Eigen::Map<const RowX3> c0(cb.data(), K, 3), v0(vb.data(), K, 3);
+    const Eigen::Map<const RowX3> prev_vel(has_state ? pvb.data() : nullptr,
+                                           has_state ? pvb.rows() : 0, 3);
+    Eigen::Map<Vec> dq_out(db.data(), am_.nv);
+    if (moving) pos_.noalias() = c0 + v0 * t;  // sized by set_obstacles: no allocation
+    const PosRef pos = moving ? PosRef(pos_) : PosRef(c0);
+    const PosRef vel(v0), pvel(prev_vel);
+    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, pvel, has_state,
+                   has_state ? dt : 0.0, prev_dq, dq_out, diag_);
+    const size_t n_diag = static_cast<size_t>(kDiagSize) * sizeof(double);
+    if (!ad_->has_vel_ff) return nb::bytes(reinterpret_cast<const char*>(diag_.data()), n_diag);
+    const size_t n_vel = static_cast<size_t>(3 * K) * sizeof(double);
+    PyObject* b = PyBytes_FromStringAndSize(nullptr, static_cast<Py_ssize_t>(n_diag + n_vel));
+    if (!b) throw nb::python_error();
+    char* out = PyBytes_AS_STRING(b);
+    std::memcpy(out, diag_.data(), n_diag);
+    Eigen::Map<RowX3>(reinterpret_cast<double*>(out + n_diag), K, 3) = ad_->vel_ff.topRows(K);
+    return nb::steal(b);
+  }
+
   nb::object model_obj_, data_obj_;  // keep the Python objects (and so the C++ ones) alive
   const pinocchio::Model& model_;
   pinocchio::Data& data_;
@@ -412,8 +463,11 @@ NB_MODULE(_ext, m) {
            "vel_out"_a.noconvert())
       .def("step_fast", &Core::step_fast, "q"_a, "xdot"_a, "c0"_a, "v0"_a, "t"_a, "moving"_a,
            "dq_out"_a)
+      .def("step_fast_state", &Core::step_fast_state, "q"_a, "xdot"_a, "c0"_a, "v0"_a, "t"_a,
+           "moving"_a, "dq_out"_a, "prev_dq"_a, "prev_vel"_a, "dt"_a)
       .def("run", &Core::run, "q0"_a, "inputs"_a, "rec"_a, "report_every"_a, "progress"_a.none())
       .def("min_distance", &Core::min_distance, "q"_a, "positions"_a)
+      .def("closest_pair", &Core::closest_pair, "q"_a, "positions"_a)
       .def_prop_ro("n_narrow", &Core::n_narrow)
       .def_prop_ro("nv", &Core::nv)
       .def_prop_ro("n_obstacles", &Core::n_obstacles);

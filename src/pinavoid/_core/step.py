@@ -219,6 +219,7 @@ class CoreStep:
         self._shape_key: tuple = ()
         # per-call lookups done once: the bound C++ methods, the link names
         self._step_fast = self.core.step_fast
+        self._step_fast_state = self.core.step_fast_state
         self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
         self._links = tuple(c.link for c in caps)
         # the core writes the step's filtered obstacle velocities here, (K, 3) and its flat
@@ -288,34 +289,42 @@ class CoreStep:
         """The public step without Python-side validation, or ``None`` to take the checked path.
 
         Runs when ``q`` and ``xdot`` are contiguous float64 vectors, ``obstacles`` an
-        :class:`ObstacleSet` and ``t`` a finite number; the core checks sizes and finiteness
-        and steps only if they hold, so invalid input reaches the Python validation (and
-        its errors) unchanged.
+        :class:`ObstacleSet`, ``t`` a finite number and ``state`` ``None`` or a
+        :class:`SolverState` with a number ``t``, a float64 ``dq`` and (K', 3)
+        ``obstacle_velocity``; the core checks sizes and finiteness (``state.dq`` too) and
+        steps only if they hold, so invalid input reaches the Python validation (and its
+        errors) unchanged.
         """
-        if state is not None or type(obstacles) is not ObstacleSet:
-            return None  # a state takes the checked path (its validation)
+        if type(obstacles) is not ObstacleSet:
+            return None
         tt = type(t)
         if tt is float:
             if not _isfinite(t):
                 return None
         elif tt is not int or not -_FLOAT_MAX < t < _FLOAT_MAX:  # exact int/float comparison
             return None  # not a number, or an int beyond the float range: the checked path
+        if state is not None:
+            if type(state) is not SolverState:
+                return None
+            st = state.t
+            ts = type(st)
+            if ts is not float and (ts is not int or not -_FLOAT_MAX < st < _FLOAT_MAX):
+                return None
+            dt = float(t) - float(st)  # as CoreStep.step
         if obstacles is not self._obs_set:
             self._use(obstacles)
+        if obstacles._scripted:  # positions from Python callables
+            c0, v0, moving = obstacles.positions(t), obstacles.velocities(t), False
+        else:  # the core places them: c0 + v0 t (as ObstacleSet.positions)
+            c0, v0, moving = obstacles.center0, obstacles.velocity0, not obstacles.all_static
         dq = _empty(self.nv)
-        try:
-            if obstacles._scripted:  # positions from Python callables
-                snap = self._step_fast(
-                    q, xdot, obstacles.positions(t), obstacles.velocities(t), t, False, dq
-                )
-            else:  # the core places them: c0 + v0 t (as ObstacleSet.positions)
-                snap = self._step_fast(
-                    q, xdot, obstacles.center0, obstacles.velocity0, t,
-                    not obstacles.all_static, dq,
-                )  # fmt: skip
-        except TypeError:  # not float64 vectors: let the checked path convert or reject
-            return None
-        if snap is None:  # wrong sizes or not finite: the checked path raises the error
+        if state is None:
+            snap = self._step_fast(q, xdot, c0, v0, t, moving, dq)
+        else:
+            snap = self._step_fast_state(
+                q, xdot, c0, v0, t, moving, dq, state.dq, state.obstacle_velocity, dt
+            )
+        if snap is None:  # other types, wrong sizes or not finite: the checked path decides
             return None
         # the records are built when diagnostics is first read, from the step's bytes
         return _lazy(dq, _from_bytes, (self._links, snap, t, dq))
@@ -338,6 +347,21 @@ class CoreStep:
         """
         pos, _ = self._place(obs, t)
         return self.core.min_distance(q, pos)
+
+    def closest_pair(self, q: np.ndarray, obs: ObstacleSet, t: float) -> PairDistance | None:
+        """The exact closest link-obstacle pair at ``q`` (:meth:`min_distance` with its record).
+
+        The same pair as :meth:`~pinavoid.distance.DistanceScreen.closest` (to round-off),
+        ``None`` without obstacles. Writes the forward kinematics of ``q`` into the solver's
+        ``data``.
+        """
+        pos, _ = self._place(obs, t)
+        r = self.core.closest_pair(q, pos)
+        if r is None:
+            return None
+        d, li, k, jid, p1, local, p2, n = r
+        vel = np.array(obs.velocities(t)[k], dtype=float)
+        return PairDistance(d, self._links[li], li, jid, k, p1, local, p2, n, vel)
 
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
