@@ -476,20 +476,10 @@ def test_min_distance_is_the_brute_force_minimum(robot_name, r3, panda, xarm7):
     robot = {"planar_3r": r3, "panda": panda, "xarm7": xarm7}[robot_name]
     rng = np.random.default_rng(zlib.crc32(robot_name.encode()))
     solver = AvoidanceSolver(robot, "position" if robot_name != "planar_3r" else "planar")
-    lo, hi = robot.position_limits
     data = robot.model.createData()
     pruned = 0
     for i in range(40):
-        q = rng.uniform(lo, hi)
-        pin.forwardKinematics(robot.model, data, q)
-        pin.updateFramePlacements(robot.model, data)
-        near = _random_obstacles(robot, data, rng, n_max=4)
-        far = [
-            Sphere(center=rng.normal(size=3) * 1.5, radius=float(rng.uniform(0.01, 0.1)))
-            for _ in range(int(rng.integers(0, 30)))
-        ]
-        obs = ObstacleSet(near + far if i % 2 else far + near)
-        t = float(rng.uniform(0.0, 1.0))
+        q, obs, t = _random_scene(robot, data, rng, i, n_far=30)
         got = solver._core.min_distance(q, obs, t)
         every = _brute_distances(robot, data, obs, t)
         if not every:
@@ -508,6 +498,23 @@ def test_min_distance_is_the_brute_force_minimum(robot_name, r3, panda, xarm7):
         solver._core.core.min_distance(np.full(robot.nq, np.nan), obs.positions(0.0))
 
 
+def _random_scene(robot, data, rng, i: int, n_far: int):
+    """A random q (its kinematics in ``data``), up to 4 spheres near it and up to ``n_far``
+    moving ones far away (in either order), and a time."""
+    lo, hi = robot.position_limits
+    q = rng.uniform(lo, hi)
+    pin.forwardKinematics(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    near = _random_obstacles(robot, data, rng, n_max=4)
+    far = [
+        Sphere(center=rng.normal(size=3) * 1.5, radius=float(rng.uniform(0.01, 0.1)),
+               velocity=rng.normal(size=3))
+        for _ in range(int(rng.integers(0, n_far)))
+    ]  # fmt: skip
+    obs = ObstacleSet(near + far if i % 2 else far + near)
+    return q, obs, float(rng.uniform(0.0, 1.0))
+
+
 @pytest.mark.parametrize("robot_name", ["planar_3r", "panda", "xarm7"])
 def test_closest_pair_matches_the_python_screen(robot_name, r3, panda, xarm7):
     """``AvoidanceSolver.closest_pair`` on the core: the Python screen's pair, every field."""
@@ -517,19 +524,9 @@ def test_closest_pair_matches_the_python_screen(robot_name, r3, panda, xarm7):
     core = AvoidanceSolver(robot, task)
     py = AvoidanceSolver(robot, task, backend="python")
     assert core.backend == "core" and py.backend == "python"
-    lo, hi = robot.position_limits
     data = robot.model.createData()
     for i in range(30):
-        q = rng.uniform(lo, hi)
-        pin.forwardKinematics(robot.model, data, q)
-        pin.updateFramePlacements(robot.model, data)
-        near = _random_obstacles(robot, data, rng, n_max=4)
-        far = [
-            Sphere(center=rng.normal(size=3), radius=0.05, velocity=rng.normal(size=3))
-            for _ in range(int(rng.integers(0, 5)))
-        ]
-        obs = ObstacleSet(near + far if i % 2 else far + near)
-        t = float(rng.uniform(0.0, 1.0))
+        q, obs, t = _random_scene(robot, data, rng, i, n_far=5)
         a, b = core.closest_pair(q, obs, t), py.closest_pair(q, obs, t)
         if len(obs) == 0:
             assert a is None and b is None

@@ -214,9 +214,9 @@ def test_a_step_with_a_state_takes_the_fast_path_and_matches_the_checked_one(pan
     if options.max_joint_acceleration is not None:
         assert fast.diagnostics.accel_scale <= 1.0
     # invalid states still raise the validated path's errors
-    with pytest.raises(pinavoid.InvalidInput, match="state.dq"):
+    with pytest.raises(pinavoid.InvalidInput, match=r"state\.dq"):
         solver.step(q, xdot, obs, 0.1, state._replace(dq=np.full(7, np.nan)))
-    with pytest.raises(pinavoid.InvalidInput, match="state.dq"):
+    with pytest.raises(pinavoid.InvalidInput, match=r"state\.dq"):
         solver.step(q, xdot, obs, 0.1, state._replace(dq=np.zeros(3)))
     with pytest.raises(pinavoid.InvalidInput, match="state"):
         solver.step(q, xdot, obs, 0.1, (0.0, np.zeros(7), np.zeros((0, 3))))

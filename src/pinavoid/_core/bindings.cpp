@@ -336,14 +336,7 @@ class Core {
   /// (internal::closest_any; no allocation after set_obstacles). Returns (distance [m],
   /// link_index, obstacle_index), (inf, -1, -1) without capsules or obstacles.
   nb::tuple min_distance(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
-    if (q.size() != model_.nq || pos.rows() != obs_.size())
-      throw nb::value_error("min_distance: q must have size nq and positions one row per obstacle");
-    if (!q.allFinite() || !pos.allFinite())
-      throw nb::value_error("min_distance: q and the positions must be finite");
-    pinocchio::forwardKinematics(model_, data_, q);
-    internal::capsule_frames(am_, *ad_, data_);
-    ad_->n_narrow = 0;
-    if (!internal::closest_any(am_, *ad_, obs_, pos, pair_))
+    if (!closest("min_distance", q, pos))
       return nb::make_tuple(std::numeric_limits<double>::infinity(), -1, -1);
     return nb::make_tuple(pair_.distance, pair_.link_index, pair_.obstacle_index);
   }
@@ -353,14 +346,7 @@ class Core {
   /// normal), the fields of DistanceScreen.closest's PairDistance (the normal from the
   /// obstacle to the link, with the same fallbacks; point_link_local in the link's frame).
   nb::object closest_pair(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
-    if (q.size() != model_.nq || pos.rows() != obs_.size())
-      throw nb::value_error("closest_pair: q must have size nq and positions one row per obstacle");
-    if (!q.allFinite() || !pos.allFinite())
-      throw nb::value_error("closest_pair: q and the positions must be finite");
-    pinocchio::forwardKinematics(model_, data_, q);
-    internal::capsule_frames(am_, *ad_, data_);
-    ad_->n_narrow = 0;
-    if (!internal::closest_any(am_, *ad_, obs_, pos, pair_)) return nb::none();
+    if (!closest("closest_pair", q, pos)) return nb::none();
     const LinkCapsule& c = am_.capsules[pair_.link_index];
     const Vec3 local =
         pinocchio::updateFramePlacement(model_, data_, c.frame_id).actInv(pair_.point_link);
@@ -383,6 +369,20 @@ class Core {
   Index n_obstacles() const { return obs_.size(); }
 
  private:
+  /// min_distance / closest_pair: checks, forward kinematics, capsule frames, closest_any
+  /// into pair_; false without capsules or obstacles.
+  bool closest(const char* who, const Eigen::Ref<const Vec>& q, const Eigen::Ref<const RowX3>& pos) {
+    if (q.size() != model_.nq || pos.rows() != obs_.size())
+      throw nb::value_error(
+          (std::string(who) + ": q must have size nq and positions one row per obstacle").c_str());
+    if (!q.allFinite() || !pos.allFinite())
+      throw nb::value_error((std::string(who) + ": q and the positions must be finite").c_str());
+    pinocchio::forwardKinematics(model_, data_, q);
+    internal::capsule_frames(am_, *ad_, data_);
+    ad_->n_narrow = 0;
+    return internal::closest_any(am_, *ad_, obs_, pos, pair_);
+  }
+
   nb::object fast(nb::handle q_in, nb::handle xdot_in, nb::handle c0_in, nb::handle v0_in,
                   double t, bool moving, nb::handle dq_in, const nb::handle* prev_dq_in,
                   const nb::handle* prev_vel_in, double dt) {

@@ -129,20 +129,8 @@ class ThinSvd {
           rotated = true;
           const Index p = pairs_[r0 + i].first, q = pairs_[r0 + i].second;
           const double c = cos_[i], s = c * t;
-          double* const wp = w + p * l;
-          double* const wq = w + q * l;
-          for (Index j = 0; j < l; ++j) {
-            const double x = wp[j], y = wq[j];
-            wp[j] = c * x - s * y;
-            wq[j] = s * x + c * y;
-          }
-          double* const rp = r + p * k;
-          double* const rq = r + q * k;
-          for (Index j = 0; j < k; ++j) {
-            const double x = rp[j], y = rq[j];
-            rp[j] = c * x - s * y;
-            rq[j] = s * x + c * y;
-          }
+          rotate(w + p * l, w + q * l, l, c, s);
+          rotate(r + p * k, r + q * k, k, c, s);
         }
       }
       ++sweeps_;
@@ -180,6 +168,15 @@ class ThinSvd {
   static constexpr int kMaxSweeps = 60;
 
  private:
+  /// (x, y) <- (c x - s y, s x + c y), elementwise over n entries.
+  static void rotate(double* x, double* y, Index n, double c, double s) {
+    for (Index j = 0; j < n; ++j) {
+      const double a = x[j], b = y[j];
+      x[j] = c * a - s * b;
+      y[j] = s * a + c * b;
+    }
+  }
+
   Mat W_, R_, U_, V_;
   Vec S_, norm2_;
   std::vector<int> order_;
