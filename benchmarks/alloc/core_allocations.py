@@ -3,7 +3,8 @@
     gcc -O2 -shared -fPIC benchmarks/alloc/count_malloc.c -o /tmp/libcount.so -ldl
     LD_PRELOAD=/tmp/libcount.so python benchmarks/alloc/core_allocations.py
 
-Calls ``Core.step`` directly (no Python-side wrapper) on 400 random states with three spheres
+Calls ``Core.step_fast_state`` directly (no Python-side wrapper; what it counts includes the
+buffer-protocol reads of its arguments and the ``bytes`` it returns) on 400 random states with three spheres
 near random links, with a previous state (time 10 ms earlier, a random executed velocity:
 the acceleration limits apply where set); the warm-up pass creates the SVD of every row
 count once. Then ``Core.min_distance`` (the screen alone) on 100 spheres.
@@ -77,18 +78,17 @@ for rname, task, opts in [
     c._use(oset)
     dq = np.empty(r.nv)
     vel = np.zeros((3, 3))
-    vel_out = np.empty(9)
     prev_vel = np.zeros((3, 3))
+    step = c.core.step_fast_state
     modes = {}
     for q, xd, pos, v0 in states:  # warm-up: every row count meets its SVD once
-        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
+        step(q, xd, pos, vel, 0.0, False, dq, v0, prev_vel, 0.01)
     lib.pa_start()
     for q, xd, pos, v0 in states:
-        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
+        step(q, xd, pos, vel, 0.0, False, dq, v0, prev_vel, 0.01)
     n = lib.pa_stop()
     for q, xd, pos, v0 in states:
-        c.core.step(q, xd, pos, vel, prev_vel, True, 0.01, v0, dq, c.diag, vel_out)
-        m = int(c.diag[4])
+        m = int(np.frombuffer(step(q, xd, pos, vel, 0.0, False, dq, v0, prev_vel, 0.01))[4])
         modes[m] = modes.get(m, 0) + 1
     print(rname, task, "mallocs in", len(states), "steps:", n, "modes", modes)
 

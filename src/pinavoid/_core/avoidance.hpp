@@ -492,18 +492,24 @@ inline double self_bound(const AvoidanceModel& am, const AvoidanceData& ad, int 
          (am.self_capsules[ia].radius + am.self_capsules[ib].radius);
 }
 
+/// The world frames (rotation, centre) of `caps` for the kinematics in `data` (data.oMi).
+inline void place_capsules(const std::vector<LinkCapsule>& caps, const pinocchio::Data& data,
+                           std::vector<Mat3>& rotations, std::vector<Vec3>& centers) {
+  for (size_t l = 0; l < caps.size(); ++l) {
+    const LinkCapsule& c = caps[l];
+    const auto& oMi = data.oMi[c.joint_id];
+    rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
+    centers[l].noalias() = oMi.rotation() * c.center_in_joint;
+    centers[l] += oMi.translation();
+  }
+}
+
 /// Self pairs within `within` into ad.self_hits (closest first) and the exact smallest self
 /// distance (SelfCollisionScreen.compute, then .closest when none is in range).
 inline double self_screen(const pinocchio::Data& data, const AvoidanceModel& am,
                           AvoidanceData& ad, double within) {
   ad.self_hits.clear();
-  for (size_t l = 0; l < am.self_capsules.size(); ++l) {
-    const LinkCapsule& c = am.self_capsules[l];
-    const auto& oMi = data.oMi[c.joint_id];
-    ad.self_rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
-    ad.self_centers[l].noalias() = oMi.rotation() * c.center_in_joint;
-    ad.self_centers[l] += oMi.translation();
-  }
+  place_capsules(am.self_capsules, data, ad.self_rotations, ad.self_centers);
   const int P = static_cast<int>(am.self_a.size());
   for (int k = 0; k < P; ++k) ad.self_lb[k] = self_bound(am, ad, k);
   for (int k = 0; k < P; ++k) {
@@ -601,13 +607,7 @@ inline bool closest_any(const AvoidanceModel& am, AvoidanceData& ad, const Obsta
 /// The link capsules' world frames of the kinematics in `data` (data.oMi) into ad.
 inline void capsule_frames(const AvoidanceModel& am, AvoidanceData& ad,
                            const pinocchio::Data& data) {
-  for (size_t l = 0; l < am.capsules.size(); ++l) {
-    const LinkCapsule& c = am.capsules[l];
-    const auto& oMi = data.oMi[c.joint_id];
-    ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
-    ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
-    ad.centers[l] += oMi.translation();
-  }
+  place_capsules(am.capsules, data, ad.rotations, ad.centers);
 }
 
 
@@ -703,13 +703,7 @@ void step(const pinocchio::ModelTpl<Scalar, Opt, JointCollectionTpl>& model,
     // ---- the link-frame screen (paper eqs. 1-3) and Coal's narrow phase
     const double within = o.activation_distance();
     const int L = static_cast<int>(am.capsules.size()), K = static_cast<int>(obs.size());
-    for (int l = 0; l < L; ++l) {
-      const LinkCapsule& c = am.capsules[l];
-      const auto& oMi = data.oMi[c.joint_id];
-      ad.rotations[l].noalias() = oMi.rotation() * c.rotation_in_joint;
-      ad.centers[l].noalias() = oMi.rotation() * c.center_in_joint;
-      ad.centers[l] += oMi.translation();
-    }
+    internal::capsule_frames(am, ad, data);
     ad.cand_link.clear();
     ad.cand_obs.clear();
     for (int l = 0; l < L; ++l) {

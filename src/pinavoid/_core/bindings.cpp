@@ -230,23 +230,6 @@ class Core {
     pos_.resize(K, 3);
   }
 
-  /// The step; the state in (prev_vel: (0 or K, 3), has_state, dt = t - state.t, prev_dq:
-  /// state.dq, (nv,), or (0,) without a state) and out (vel_out, (3K,)): returns true when
-  /// the step's state carries filtered velocities.
-  bool step(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& xdot,
-            const Eigen::Ref<const RowX3>& pos, const Eigen::Ref<const RowX3>& vel,
-            const Eigen::Ref<const RowX3>& prev_vel, bool has_state, double dt,
-            const Eigen::Ref<const Vec>& prev_dq, Eigen::Ref<Vec> dq_out, Eigen::Ref<Vec> diag,
-            Eigen::Ref<Vec> vel_out) {
-    if (q.size() != model_.nq || xdot.size() != am_.task_dim || dq_out.size() != am_.nv ||
-        diag.size() != kDiagSize || pos.rows() != obs_.size() || vel.rows() != obs_.size() ||
-        vel_out.size() != 3 * obs_.size() || (has_state && prev_dq.size() != am_.nv))
-      throw nb::value_error("step: wrong array sizes");
-    pinavoid::step(model_, data_, am_, *ad_, q, xdot, obs_, pos, vel, prev_vel, has_state, dt,
-                   prev_dq, dq_out, diag);
-    return out_state(vel_out);
-  }
-
   /// The public step's fast path (CoreStep.try_step): the obstacles' centres at t = 0 and
   /// velocities, c0 and v0 (K, 3), placed at c0 + v0 t when `moving` (ObstacleSet.positions,
   /// the same floating-point operations) or at c0; every array a C-contiguous float64 one of
@@ -358,13 +341,6 @@ class Core {
   /// Coal calls of the last min_distance (or step).
   int n_narrow() const { return ad_->n_narrow; }
 
-  /// The step's filtered obstacle velocities into vel_out (3K,, row by row), if any.
-  bool out_state(Eigen::Ref<Vec> vel_out) const {
-    if (ad_->has_vel_ff)
-      Eigen::Map<RowX3>(vel_out.data(), obs_.size(), 3) = ad_->vel_ff.topRows(obs_.size());
-    return ad_->has_vel_ff;
-  }
-
   int nv() const { return am_.nv; }
   Index n_obstacles() const { return obs_.size(); }
 
@@ -458,9 +434,6 @@ NB_MODULE(_ext, m) {
       .def("set_acceleration_limits", &Core::set_acceleration_limits, "limits"_a, "slack"_a)
       .def("set_obstacles", &Core::set_obstacles, "kinds"_a, "params"_a, "rotations"_a,
            "bounding_radii"_a)
-      .def("step", &Core::step, "q"_a, "xdot"_a, "pos"_a, "vel"_a, "prev_vel"_a, "has_state"_a,
-           "dt"_a, "prev_dq"_a, "dq_out"_a.noconvert(), "diag"_a.noconvert(),
-           "vel_out"_a.noconvert())
       .def("step_fast", &Core::step_fast, "q"_a, "xdot"_a, "c0"_a, "v0"_a, "t"_a, "moving"_a,
            "dq_out"_a)
       .def("step_fast_state", &Core::step_fast_state, "q"_a, "xdot"_a, "c0"_a, "v0"_a, "t"_a,

@@ -9,6 +9,7 @@ returns.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import fields
 
@@ -29,7 +30,6 @@ from . import DIAG_SIZE, Core
 __all__ = ["CoreStep", "unsupported"]
 
 _NO_VELOCITY = np.zeros((0, 3))
-_NO_DQ = np.zeros(0)
 _empty = np.empty
 _isfinite = math.isfinite
 _lazy = StepResult._lazy
@@ -212,7 +212,6 @@ class CoreStep:
             self.core.set_acceleration_limits(
                 np.ascontiguousarray(solver.acceleration_limits, dtype=float), ACCELERATION_SLACK
             )
-        self.diag = np.zeros(DIAG_SIZE)
         self.run = self._run
         self._obstacles: tuple = ()
         self._obs_set: ObstacleSet | None = None
@@ -222,10 +221,6 @@ class CoreStep:
         self._step_fast_state = self.core.step_fast_state
         self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
         self._links = tuple(c.link for c in caps)
-        # the core writes the step's filtered obstacle velocities here, (K, 3) and its flat
-        # (3K,) view; copied into the step's state only when the step has them
-        self._vel = np.zeros((0, 3))
-        self._vel_flat = self._vel.reshape(-1)
 
     def _use(self, obs: ObstacleSet) -> None:
         """Hand the obstacles to the core when they differ from the last call's."""
@@ -243,8 +238,6 @@ class CoreStep:
             if key != self._shape_key or self._obs_set is None:
                 self.core.set_obstacles(*_obstacle_arrays(obs))
                 self._shape_key = key
-                self._vel = np.zeros((len(obs), 3))
-                self._vel_flat = self._vel.reshape(-1)  # a view: the core writes (3K,)
             self._obstacles = obs.obstacles
         self._obs_set = obs
 
@@ -270,20 +263,23 @@ class CoreStep:
         """The step on validated inputs (as ``AvoidanceSolver._step``).
 
         ``state`` (the previous step's, or ``None``) passes its time, executed velocity and
-        filtered obstacle velocities to the core; the step's own are returned in ``diagnostics.state``.
+        filtered obstacle velocities to the core; the step's own are returned in
+        ``diagnostics.state``. The arrays are made float64 and contiguous, then the same
+        C++ call as :meth:`try_step`'s runs; the records are built at once.
         """
-        pos, vel = self._place(obs, t)
-        dq = _empty(self.nv)
-        if state is None:
-            prev, has_state, dt, prev_dq = _NO_VELOCITY, False, 0.0, _NO_DQ
-        else:
-            prev = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
-            has_state, dt = True, float(t) - float(state.t)
-            prev_dq = np.ascontiguousarray(state.dq, dtype=float)  # the velocity executed
-        filtered = self.core.step(
-            q, xdot, pos, vel, prev, has_state, dt, prev_dq, dq, self.diag, self._vel_flat
-        )
-        return StepResult(dq, self.diagnostics(t, dq, 8 if filtered else 0))
+        if state is not None:
+            vel = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
+            state = SolverState(state.t, np.ascontiguousarray(state.dq, dtype=float), vel)
+        res = self._call(q, xdot, obs, t, state)
+        if res is None:  # the obstacle set's own arrays are not float64 (edited by hand)
+            obs = copy.copy(obs)
+            obs.center0 = np.ascontiguousarray(obs.center0, dtype=float)
+            obs.velocity0 = np.ascontiguousarray(obs.velocity0, dtype=float)
+            res = self._call(q, xdot, obs, t, state)
+        if res is None:
+            raise RuntimeError("the compiled step refused validated inputs")  # a bug
+        res.diagnostics  # noqa: B018 - the validated path returns complete records, as the Python step
+        return res
 
     def try_step(self, q, xdot, obstacles, t, state=None) -> StepResult | None:
         """The public step without Python-side validation, or ``None`` to take the checked path.
@@ -310,21 +306,25 @@ class CoreStep:
             ts = type(st)
             if ts is not float and (ts is not int or not -_FLOAT_MAX < st < _FLOAT_MAX):
                 return None
-            dt = float(t) - float(st)  # as CoreStep.step
-        if obstacles is not self._obs_set:
-            self._use(obstacles)
-        if obstacles._scripted:  # positions from Python callables
-            c0, v0, moving = obstacles.positions(t), obstacles.velocities(t), False
+        return self._call(q, xdot, obstacles, t, state)
+
+    def _call(self, q, xdot, obs: ObstacleSet, t, state) -> StepResult | None:
+        """``Core.step_fast`` / ``step_fast_state`` on the arrays as they are (``None``: refused)."""
+        if obs is not self._obs_set:
+            self._use(obs)
+        if obs._scripted:  # positions from Python callables
+            c0, v0, moving = obs.positions(t), obs.velocities(t), False
         else:  # the core places them: c0 + v0 t (as ObstacleSet.positions)
-            c0, v0, moving = obstacles.center0, obstacles.velocity0, not obstacles.all_static
+            c0, v0, moving = obs.center0, obs.velocity0, not obs.all_static
         dq = _empty(self.nv)
         if state is None:
             snap = self._step_fast(q, xdot, c0, v0, t, moving, dq)
         else:
+            dt = float(t) - float(state.t)
             snap = self._step_fast_state(
                 q, xdot, c0, v0, t, moving, dq, state.dq, state.obstacle_velocity, dt
             )
-        if snap is None:  # other types, wrong sizes or not finite: the checked path decides
+        if snap is None:  # other types, wrong sizes or not finite
             return None
         # the records are built when diagnostics is first read, from the step's bytes
         return _lazy(dq, _from_bytes, (self._links, snap, t, dq))
@@ -367,14 +367,6 @@ class CoreStep:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
         self._use(inputs.pop("obstacles"))
         self.core.run(np.ascontiguousarray(q0, dtype=float), inputs, rec, report_every, progress)
-
-    def diagnostics(self, t: float, dq: np.ndarray, status: int = 0) -> StepDiagnostics:
-        """The :class:`StepDiagnostics` of the last :meth:`step` (at ``t``, velocity ``dq``).
-
-        ``status & 8``: the step filtered obstacle velocities (the state carries a copy).
-        """
-        vel = self._vel.copy() if status & 8 else _NO_VELOCITY
-        return _diagnostics(self._links, self.diag.copy(), t, dq, vel)
 
 
 def _from_bytes(links: tuple, snap: bytes, t: float, dq: np.ndarray) -> StepDiagnostics:
