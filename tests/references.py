@@ -48,3 +48,19 @@ def closest_series(robot, t, q, obstacles):
             out["point_s"][i] = pair.point_link
             out["point_obstacle"][i] = pair.point_obstacle
     return out
+
+
+def brute_sphere_clearance(robot, q, spheres, t: float = 0.0) -> float:
+    """Plain re-implementation: the smallest capsule (segment + radius) to sphere distance
+    over every pair [m], from each segment's closest point (no screen, no Coal).
+
+    ``spheres``: :class:`~pinavoid.obstacles.Sphere` objects, placed at ``t``.
+    """
+    out = np.inf
+    for o in spheres:
+        c = np.asarray(o.position(t), dtype=float)
+        for (a, b), cap in zip(robot.capsule_segments(q), robot.capsules, strict=True):
+            d = b - a
+            s = np.clip((c - a) @ d / (d @ d), 0.0, 1.0) if d @ d > 0 else 0.0
+            out = min(out, float(np.linalg.norm(a + s * d - c)) - cap.radius - o.radius)
+    return out

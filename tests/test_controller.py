@@ -8,24 +8,9 @@ import pytest
 
 import pinavoid
 from pinavoid import Controller, InvalidInput, SolverOptions, Sphere, Target
+from references import brute_sphere_clearance
 
 GEN3 = Path(__file__).resolve().parent / "data" / "foreign" / "kinova_gen3"
-
-
-def _point_segment(p, a, b):
-    ab = b - a
-    s = np.clip((p - a) @ ab / max(ab @ ab, 1e-300), 0.0, 1.0)
-    return float(np.linalg.norm(p - (a + s * ab)))
-
-
-def _brute_clearance(robot, q, centers, radius):
-    """Plain re-implementation: capsule (segment + radius) to sphere, every pair."""
-    seg = robot.capsule_segments(q)
-    return min(
-        _point_segment(c, s[0], s[1]) - cap.radius - radius
-        for c in centers
-        for s, cap in zip(seg, robot.capsules, strict=True)
-    )
 
 
 def test_top_level_exports():
@@ -38,7 +23,7 @@ def test_clearance_is_the_true_minimum_beyond_d1(panda):
     far = np.array([0.9, 0.4, 0.6])
     ctrl = Controller(panda, "position", dt=0.01, obstacles=[Sphere(far, 0.05)])
     out = ctrl.step(panda.q0, Target.velocity(np.zeros(3)))
-    ref = _brute_clearance(panda, panda.q0, [far], 0.05)
+    ref = brute_sphere_clearance(panda, panda.q0, [Sphere(far, 0.05)])
     assert ref > ctrl.options.d1  # nothing within d1: the solver alone reports inf
     assert out.diagnostics.solver.clearance == np.inf
     assert out.diagnostics.clearance == pytest.approx(ref, abs=1e-6)
@@ -46,7 +31,7 @@ def test_clearance_is_the_true_minimum_beyond_d1(panda):
     moved = far + [0.0, 0.0, 0.2]
     out = ctrl.step(panda.q0, Target.velocity(np.zeros(3)), obstacle_positions=[moved])
     assert out.diagnostics.clearance == pytest.approx(
-        _brute_clearance(panda, panda.q0, [moved], 0.05), abs=1e-6
+        brute_sphere_clearance(panda, panda.q0, [Sphere(moved, 0.05)]), abs=1e-6
     )
 
 
@@ -79,7 +64,7 @@ def test_estimated_and_given_velocities_give_the_same_step(panda):
         ctrl = Controller(panda, dt=dt, options=opts, obstacles=[Sphere(elbow, 0.05)])
         for k in range(3):
             p = elbow + [0.0, -(panda.capsules[3].radius + 0.07), 0.0] + v * k * dt
-            base = _brute_clearance(panda, q, [p], 0.05)
+            base = brute_sphere_clearance(panda, q, [Sphere(p, 0.05)])
             out = ctrl.step(
                 q,
                 Target.velocity(np.zeros(3)),

@@ -15,6 +15,7 @@ from pinavoid.obstacles import Box, Capsule, Sphere
 from pinavoid.simulate import Task
 from pinavoid.solver import SolverOptions
 from pinavoid.sweep.types import RunRecord, Scene
+from references import brute_sphere_clearance
 
 PEERS = all(
     importlib.util.find_spec(m) is not None for m in ("pink", "mink", "mujoco", "qpsolvers")
@@ -38,16 +39,6 @@ def _segment_distance(a, b, p):
     return float(np.linalg.norm(a + s * d - p))
 
 
-def _brute_clearance(robot, q, spheres, t):
-    """Capsule-sphere clearance by brute force (segment-point distances) [m]."""
-    segs = robot.capsule_segments(q)
-    return min(
-        _segment_distance(a, b, o.position(t)) - cap.radius - o.radius
-        for o in spheres
-        for cap, (a, b) in zip(robot.capsules, segs, strict=True)
-    )
-
-
 def _elbow_approach(robot, link, gap, speed):
     """A sphere (r = 5 cm) at clearance ``gap`` from the arm, aimed along -y at ``link``."""
     i = [c.link for c in robot.capsules].index(link)
@@ -55,7 +46,7 @@ def _elbow_approach(robot, link, gap, speed):
     d = np.array([0.0, 1.0, 0.0])
     s = robot.capsules[i].radius + 0.05 + gap
     for _ in range(20):  # the closest capsule may be a neighbour: walk out to the gap
-        c = _brute_clearance(robot, robot.q0, [Sphere(0.5 * (a + b) + s * d, 0.05)], 0.0)
+        c = brute_sphere_clearance(robot, robot.q0, [Sphere(0.5 * (a + b) + s * d, 0.05)], 0.0)
         s += gap - c
     return Sphere(0.5 * (a + b) + s * d, 0.05, velocity=-speed * d)
 
@@ -111,10 +102,10 @@ def test_pink_barrier_sees_a_moved_obstacle_at_fixed_q(panda):
         return float(np.min(barrier._Barrier__barrier_cache))
 
     far_h = h_min(start)
-    ref_far = _brute_clearance(panda, q, [Sphere(start[0], 0.05)], 0.0)
+    ref_far = brute_sphere_clearance(panda, q, [Sphere(start[0], 0.05)], 0.0)
     assert far_h == pytest.approx(ref_far - P.PINK_D_MIN, abs=1e-6)
     near_pos = np.array([near.position(0.0)])
-    ref_near = _brute_clearance(panda, q, [near], 0.0)
+    ref_near = brute_sphere_clearance(panda, q, [near], 0.0)
     assert h_min(near_pos) == pytest.approx(ref_near - P.PINK_D_MIN, abs=1e-6)
     # the trap it avoids: without clearing, the same q keeps the old (near) distances
     be.clear_cache = False
@@ -148,7 +139,7 @@ def test_pink_resting_arm_reacts_to_an_approaching_sphere(panda):
     assert rec.solver_failures == 0
     assert np.max(np.abs(rec.dq)) > 0.01  # it moved
     assert rec.clearance.min() > 0.0  # still apart when the arm alone would be hit
-    assert _brute_clearance(panda, panda.q0, [sphere], task.duration) < 0.0
+    assert brute_sphere_clearance(panda, panda.q0, [sphere], task.duration) < 0.0
 
 
 @pytest.mark.parametrize("peer", ["pink", "mink"])
@@ -261,7 +252,7 @@ def test_record_matches_simulate_shapes(panda, peer):
     assert rec.clearance[0] == pytest.approx(s["clearance"][0], abs=1e-9)
     assert rec.self_clearance[0] == pytest.approx(s["self_clearance"][0], abs=1e-9)
     for k in (0, 15, 30):
-        ref = _brute_clearance(panda, rec.q[k], [sphere], rec.t[k])
+        ref = brute_sphere_clearance(panda, rec.q[k], [sphere], rec.t[k])
         assert rec.clearance[k] == pytest.approx(ref, abs=1e-9)
     assert rec.wall_time_s > 0.0 and rec.solver_failures == 0
 
@@ -275,7 +266,7 @@ def _spheres(robot, k, rng):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
         start = segs[i].mean(axis=0) + d * rng.uniform(0.15, 0.35)
-        if 0.08 < _brute_clearance(robot, robot.q0, [Sphere(start, 0.04)], 0.0) < 0.2:
+        if 0.08 < brute_sphere_clearance(robot, robot.q0, [Sphere(start, 0.04)], 0.0) < 0.2:
             out.append(Sphere(start, 0.04, velocity=-0.3 * d))
     return out
 
@@ -293,7 +284,7 @@ def test_multi_sphere_scenes(arm, request):
         assert rec.q.shape == (31, robot.nq) and rec.solver_failures == 0
         assert np.all(np.isfinite(rec.dq)) and np.all(np.isfinite(rec.clearance))
         for k in (0, 30):
-            ref = _brute_clearance(robot, rec.q[k], spheres, rec.t[k])
+            ref = brute_sphere_clearance(robot, rec.q[k], spheres, rec.t[k])
             assert rec.clearance[k] == pytest.approx(ref, abs=1e-9)
     be = P._PinkBackend(robot, spheres, SolverOptions(), robot.q0, False, 1e-3, P.PINK_D_MIN)
     assert len(be.collision_model.collisionPairs) == be.barriers[0].dim == L * K

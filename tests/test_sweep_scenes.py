@@ -349,23 +349,6 @@ def _capsule_transform(a: np.ndarray, b: np.ndarray) -> coal.Transform3s:
     return coal.Transform3s(R, 0.5 * (a + b))
 
 
-def brute_clearance(robot, q, spheres, t: float) -> float:
-    """Plain loop of coal.distance over every capsule x sphere pair (no screen)."""
-    segments = robot.capsule_segments(q)
-    req, res = coal.DistanceRequest(), coal.DistanceResult()
-    best = math.inf
-    for cap, (a, b) in zip(robot.capsules, segments, strict=True):
-        geom = coal.Capsule(cap.radius, 2.0 * cap.half_length)
-        T = _capsule_transform(a, b)
-        for s in spheres:
-            res.clear()
-            d = coal.distance(
-                geom, T, coal.Sphere(s.radius), coal.Transform3s(np.eye(3), s.position(t)), req, res
-            )
-            best = min(best, d)
-    return best
-
-
 def _segment_line_distance(a, b, p, v) -> float:
     """Distance between segment [a, b] and the line p + s v (sampled along the segment)."""
     u = v / np.linalg.norm(v)
@@ -397,7 +380,7 @@ def test_obstacles_start_clear_and_fly_at_the_aim_capsules(miss):
             assert od.radius[0] <= s.radius <= od.radius[1]
             assert od.speed[0] <= v <= od.speed[1]
             # clear of the arm at t = 0 (brute force), and heading at the arm
-            assert brute_clearance(robot, scene.q0, [s], 0.0) >= od.start_clearance - 1e-9
+            assert _coal_clearance(robot, scene.q0, [s], 0.0) >= od.start_clearance - 1e-9
             vel, p0 = s.velocity(), s.position(0.0)
             line = min(_segment_line_distance(*segs[i], p0, vel) for i in aims)
             assert line <= miss + 1e-3
@@ -471,7 +454,7 @@ def test_measure_agrees_with_brute_force(name):
         t = float(rng.uniform(0.0, 1.0))
         measure = Measure(robot, spheres, self_collision=True)
         clearance, self_clearance = measure(q, t)
-        assert clearance == pytest.approx(brute_clearance(robot, q, spheres, t), abs=1e-9)
+        assert clearance == pytest.approx(_coal_clearance(robot, q, spheres, t), abs=1e-9)
         brute_self = brute_force_self_distances(robot, q, screen.pairs, screen.capsules)
         assert self_clearance == pytest.approx(float(np.min(brute_self)), abs=1e-9)
         c, s = measure.series(np.array([q, q]), np.array([t, t]))
