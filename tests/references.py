@@ -64,3 +64,20 @@ def brute_sphere_clearance(robot, q, spheres, t: float = 0.0) -> float:
             s = np.clip((c - a) @ d / (d @ d), 0.0, 1.0) if d @ d > 0 else 0.0
             out = min(out, float(np.linalg.norm(a + s * d - c)) - cap.radius - o.radius)
     return out
+
+
+def mjcf_states(robot, model, data, rng, n: int):
+    """``n`` random configurations set in a MuJoCo model built from ``robot`` (yielded after
+    ``mj_kinematics``), each checked first: the ``ee`` site has Pinocchio's end-effector pose."""
+    import mujoco
+
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
+    lo, hi = robot.position_limits
+    for _ in range(n):
+        q = rng.uniform(lo, hi)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        M = robot.frame_placement(q)
+        np.testing.assert_allclose(data.site_xpos[site], M.translation, atol=1e-9)
+        np.testing.assert_allclose(data.site_xmat[site].reshape(3, 3), M.rotation, atol=1e-9)
+        yield q

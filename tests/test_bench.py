@@ -18,6 +18,7 @@ from pinavoid.bench.baselines import BruteForce
 from pinavoid.distance import DistanceScreen, brute_force_distances
 from pinavoid.obstacles import ObstacleSet
 from pinavoid.solver import AvoidanceSolver, SolverOptions
+from references import mjcf_states
 
 
 def _has(mod: str) -> bool:
@@ -194,16 +195,8 @@ def test_generated_mjcf_matches_pinocchio_kinematics(panda):
     sphere = bench.panda_scene(panda, 1)[0]
     m = mujoco.MjModel.from_xml_string(bench.panda_mjcf(panda, sphere))
     d = mujoco.MjData(m)
-    rng = np.random.default_rng(3)
-    lo, hi = panda.position_limits
-    for _ in range(5):
-        q = rng.uniform(lo, hi)
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        M = panda.frame_placement(q)
-        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
-        np.testing.assert_allclose(d.site_xpos[sid], M.translation, atol=1e-9)
-        np.testing.assert_allclose(d.site_xmat[sid].reshape(3, 3), M.rotation, atol=1e-9)
+    checked = list(mjcf_states(panda, m, d, np.random.default_rng(3), 5))  # asserts each pose
+    assert len(checked) == 5
 
 
 def test_placo_urdf_matches_pinocchio_kinematics(panda):

@@ -15,7 +15,7 @@ from pinavoid.obstacles import Box, Capsule, Sphere
 from pinavoid.simulate import Task
 from pinavoid.solver import SolverOptions
 from pinavoid.sweep.types import RunRecord, Scene
-from references import brute_sphere_clearance
+from references import brute_sphere_clearance, mjcf_states
 
 PEERS = all(
     importlib.util.find_spec(m) is not None for m in ("pink", "mink", "mujoco", "qpsolvers")
@@ -306,16 +306,7 @@ def test_mjcf_has_pinavoid_kinematics_and_capsules(arm, request):
     spheres = _spheres(robot, 3, np.random.default_rng(5))
     m = mujoco.MjModel.from_xml_string(P.robot_mjcf(robot, spheres))
     d = mujoco.MjData(m)
-    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
-    rng = np.random.default_rng(0)
-    lo, hi = robot.position_limits
-    for _ in range(3):
-        q = rng.uniform(lo, hi)
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        M = robot.frame_placement(q)
-        np.testing.assert_allclose(d.site_xpos[site], M.translation, atol=1e-9)
-        np.testing.assert_allclose(d.site_xmat[site].reshape(3, 3), M.rotation, atol=1e-9)
+    for q in mjcf_states(robot, m, d, np.random.default_rng(0), 3):  # asserts the ee pose
         segs = robot.capsule_segments(q)
         for i, cap in enumerate(robot.capsules):
             g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"cap{i}")
