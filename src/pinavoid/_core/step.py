@@ -9,7 +9,6 @@ returns.
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import fields
 
@@ -219,7 +218,6 @@ class CoreStep:
         # per-call lookups done once: the bound C++ methods, the link names
         self._step_fast = self.core.step_fast
         self._step_fast_state = self.core.step_fast_state
-        self._t = np.zeros(())  # the step's time, for the obstacle positions c0 + v0 t
         self._links = tuple(c.link for c in caps)
 
     def _use(self, obs: ObstacleSet) -> None:
@@ -245,11 +243,6 @@ class CoreStep:
         """Hand ``obs`` to the core; their centres and velocities at ``t``, shapes (K, 3)."""
         if obs is not self._obs_set:
             self._use(obs)
-        if obs.all_static:
-            return obs.center0, obs.velocity0
-        if not obs._scripted:  # ObstacleSet.positions / velocities without their calls
-            self._t[()] = t  # a 0-d float64: cheaper in the product than a Python float
-            return obs.center0 + obs.velocity0 * self._t, obs.velocity0
         return obs.positions(t), obs.velocities(t)
 
     def step(
@@ -270,12 +263,9 @@ class CoreStep:
         if state is not None:
             vel = np.ascontiguousarray(state.obstacle_velocity, dtype=float).reshape(-1, 3)
             state = SolverState(state.t, np.ascontiguousarray(state.dq, dtype=float), vel)
-        res = self._call(q, xdot, obs, t, state)
-        if res is None:  # the obstacle set's own arrays are not float64 (edited by hand)
-            obs = copy.copy(obs)
-            obs.center0 = np.ascontiguousarray(obs.center0, dtype=float)
-            obs.velocity0 = np.ascontiguousarray(obs.velocity0, dtype=float)
-            res = self._call(q, xdot, obs, t, state)
+        c0, v0, moving = self._motion(obs, t)
+        c0, v0 = np.ascontiguousarray(c0, dtype=float), np.ascontiguousarray(v0, dtype=float)
+        res = self._call(q, xdot, t, state, c0, v0, moving)
         if res is None:
             raise RuntimeError("the compiled step refused validated inputs")  # a bug
         res.diagnostics  # noqa: B018 - the validated path returns complete records, as the Python step
@@ -306,16 +296,22 @@ class CoreStep:
             ts = type(st)
             if ts is not float and (ts is not int or not -_FLOAT_MAX < st < _FLOAT_MAX):
                 return None
-        return self._call(q, xdot, obstacles, t, state)
+        return self._call(q, xdot, t, state, *self._motion(obstacles, t))
 
-    def _call(self, q, xdot, obs: ObstacleSet, t, state) -> StepResult | None:
-        """``Core.step_fast`` / ``step_fast_state`` on the arrays as they are (``None``: refused)."""
+    def _motion(self, obs: ObstacleSet, t) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Hand ``obs`` to the core; ``(c0, v0, moving)`` for the C++ step.
+
+        The core places the obstacles at ``c0 + v0 t`` when ``moving`` (as
+        ObstacleSet.positions), else at ``c0``.
+        """
         if obs is not self._obs_set:
             self._use(obs)
         if obs._scripted:  # positions from Python callables
-            c0, v0, moving = obs.positions(t), obs.velocities(t), False
-        else:  # the core places them: c0 + v0 t (as ObstacleSet.positions)
-            c0, v0, moving = obs.center0, obs.velocity0, not obs.all_static
+            return obs.positions(t), obs.velocities(t), False
+        return obs.center0, obs.velocity0, not obs.all_static
+
+    def _call(self, q, xdot, t, state, c0, v0, moving: bool) -> StepResult | None:
+        """``Core.step_fast`` / ``step_fast_state`` on the arrays as they are (``None``: refused)."""
         dq = _empty(self.nv)
         if state is None:
             snap = self._step_fast(q, xdot, c0, v0, t, moving, dq)
