@@ -10,6 +10,7 @@ must record the same series as the Python loop.
 
 from __future__ import annotations
 
+import copy
 import glob
 import importlib
 import math
@@ -669,6 +670,30 @@ def test_public_step_validates_like_the_python_step(panda):
         with pytest.raises(type(e_py.value)) as e_core:
             co.step(*args)
         assert str(e_core.value) == str(e_py.value)
+
+
+def test_fast_path_reads_only_native_float64_and_converts_the_rest(panda):
+    """The buffer-protocol reads of ``Core.step_fast`` refuse other dtypes and byte orders
+    (the validated path converts them): float32, big-endian float64 and int arrays for q,
+    xdot and the obstacle set's own arrays give the step of the converted float64 values."""
+    obs = ObstacleSet([Sphere(center=[0.45, 0.0, 0.45], radius=0.05, velocity=[0.0, 0.1, 0.0])])
+    py = AvoidanceSolver(panda, "position", CORE_LAW, backend="python")
+    co = AvoidanceSolver(panda, "position", CORE_LAW)
+    q = panda.q0.copy()
+    xd = np.array([0.01, 0.0, -0.02])
+    for qq, xx in (
+        (q.astype(np.float32), xd),
+        (q, xd.astype(np.float32)),
+        (q.astype(">f8"), xd.astype(">f8")),
+        (np.round(q).astype(np.int64), np.array([0, 1, 0])),
+    ):
+        ref = py.step(np.asarray(qq, dtype=float), np.asarray(xx, dtype=float), obs, 0.5).dq
+        np.testing.assert_allclose(co.step(qq, xx, obs, 0.5).dq, ref, rtol=0, atol=1e-12)
+    edited = copy.copy(obs)  # an obstacle set whose arrays were replaced by float32 ones
+    edited.center0 = obs.center0.astype(np.float32)
+    ref = py.step(q, xd, ObstacleSet([Sphere(edited.center0[0].astype(float), 0.05,
+                                             velocity=[0.0, 0.1, 0.0])]), 0.5).dq  # fmt: skip
+    np.testing.assert_allclose(co.step(q, xd, edited, 0.5).dq, ref, rtol=0, atol=1e-12)
 
 
 def test_missing_build_falls_back_with_a_warning_and_a_mismatch_raises(panda, monkeypatch):
