@@ -174,13 +174,7 @@ def test_grid_points_are_the_cartesian_product_over_sorted_keys():
     ],
 )
 def test_bad_specs_name_the_key(changes, key, words):
-    d = small_spec()
-    for k, v in changes.items():
-        section, _, sub = k.partition(".")
-        if sub:
-            d[section][sub] = v
-        else:
-            d[section] = v
+    d = small_spec(**changes)
     with pytest.raises(SweepError) as info:
         parse_spec(d, "spec.toml")
     err = info.value
