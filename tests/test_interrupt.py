@@ -1,9 +1,9 @@
 """Interrupted or failing runs write all of their files or none; runs are bit-for-bit repeatable.
 
-``pinavoid reproduce`` is started in a subprocess and stopped with SIGINT or SIGTERM once
-its first run file is staged: it must exit with status 130, say that no file was written,
-and leave nothing (not even the output folder it created); an existing output folder keeps
-exactly what it held. A full disk (ENOSPC injected in the writer, while writing and while
+``pinavoid reproduce`` is started in a subprocess and stopped with SIGINT or SIGTERM before
+its first run, or once its first run files are staged: it must exit with status 130, say
+that no file was written, and leave nothing (not even the output folder it created); an
+existing output folder keeps exactly what it held. A full disk (ENOSPC injected in the writer, while writing and while
 moving the files into place) leaves nothing either, or the old files.
 """
 
@@ -14,7 +14,6 @@ import signal
 import stat
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,42 +25,59 @@ from pinavoid.trajectory import SERIES, Trajectory
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
 
-def _start(args: list[str], cwd: Path, stderr_path: Path) -> subprocess.Popen:
+# The child runs the real CLI with `runner.simulate` wrapped: before its N-th run starts
+# it records which run files are staged, then sends itself the signal. The signal
+# arrives at a known point of the run on any machine (the whole reproduction takes
+# ~0.2 s with the compiled core: a signal sent from outside while polling the
+# staging folder raced the run's end under CI load).
+_CHILD = """
+import json, os, signal, sys
+from pathlib import Path
+import pinavoid.runner as runner
+from pinavoid.cli import main
+
+sig, nth, out, log = int(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
+real, calls = runner.simulate, []
+
+def simulate(*args, **kwargs):
+    calls.append(1)
+    if len(calls) == nth:
+        staged = sorted(p.name for p in out.glob(".pinavoid-staging-*/*.npz"))
+        log.write_text(json.dumps(staged))
+        os.kill(os.getpid(), sig)
+    return real(*args, **kwargs)
+
+runner.simulate = simulate
+sys.exit(main(["reproduce", "--out", str(out), "--no-figures"]))
+"""
+
+
+def _interrupted_run(tmp_path: Path, out: Path, sig: int, nth: int) -> tuple[int, str, list]:
+    """Run ``pinavoid reproduce``, signalled just before its ``nth`` run; (status, stderr, staged)."""
+    import json
+
+    log = tmp_path / "staged.json"
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONUNBUFFERED="1")
-    return subprocess.Popen(
-        [sys.executable, "-m", "pinavoid.cli", *args],
-        cwd=cwd,
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(int(sig)), str(nth), str(out), str(log)],
+        cwd=tmp_path,
         stdout=subprocess.DEVNULL,
-        stderr=stderr_path.open("w"),
+        stderr=subprocess.PIPE,
+        text=True,
         env=env,
+        timeout=300,
     )
-
-
-def _wait_for(cond, proc: subprocess.Popen, timeout: float = 60.0) -> None:
-    t0 = time.monotonic()
-    while not cond():
-        if proc.poll() is not None:
-            pytest.fail(f"the run ended (status {proc.returncode}) before it could be interrupted")
-        if time.monotonic() - t0 > timeout:
-            proc.kill()
-            pytest.fail("timed out waiting for the run to get going")
-        time.sleep(0.01)
-
-
-def _staged_npz(out: Path) -> list[Path]:
-    return list(out.glob(".pinavoid-staging-*/*.npz"))
+    staged = json.loads(log.read_text()) if log.exists() else None
+    return proc.returncode, proc.stderr, staged
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_mid_run_writes_nothing(tmp_path, sig):
     """All or none: a run stopped after its first run file leaves no file and no --out."""
     out = tmp_path / "out"
-    err = tmp_path / "stderr.txt"
-    proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
-    _wait_for(lambda: out.is_dir() and len(_staged_npz(out)) >= 1, proc)
-    proc.send_signal(sig)
-    assert proc.wait(timeout=60) == 130, err.read_text()
-    stderr = err.read_text()
+    status, stderr, staged = _interrupted_run(tmp_path, out, sig, nth=2)
+    assert staged == ["paper_static_obstacle_before.npz"], stderr  # one file was staged
+    assert status == 130, stderr
     assert "Traceback" not in stderr, stderr
     assert "interrupted; no file was written" in stderr, stderr
     assert not out.exists(), list(out.rglob("*"))  # the folder it created is gone too
@@ -74,25 +90,19 @@ def test_interrupt_keeps_what_out_held(tmp_path):
     (out / "summary.json").write_text('{"old": true}')
     (out / "paper_singularity_after.npz").write_bytes(b"an old run")
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    err = tmp_path / "stderr.txt"
-    proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
-    _wait_for(lambda: len(_staged_npz(out)) >= 2, proc)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 130, err.read_text()
+    status, stderr, staged = _interrupted_run(tmp_path, out, signal.SIGINT, nth=3)
+    assert len(staged) == 2, (staged, stderr)
+    assert status == 130, stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_interrupt_before_any_file(tmp_path):
+    """SIGTERM before the first run ends: status 130, no traceback, no --out."""
     out = tmp_path / "out"
-    err = tmp_path / "stderr.txt"
-    proc = _start(["reproduce", "--out", str(out), "--no-figures"], tmp_path, err)
-    # the banner is printed once the SIGTERM handler is installed
-    _wait_for(lambda: "reproducing" in err.read_text(), proc)
-    proc.send_signal(signal.SIGTERM)
-    # on failure, show what the run printed (a -2 was seen once in CI: an uncaught
-    # KeyboardInterrupt, not reproduced in 85 local tries under load)
-    assert proc.wait(timeout=60) == 130, err.read_text()
-    stderr = err.read_text()
+    status, stderr, staged = _interrupted_run(tmp_path, out, signal.SIGTERM, nth=1)
+    assert staged == [], stderr
+    assert "reproducing" in stderr, stderr  # the banner: the handler was installed
+    assert status == 130, stderr
     assert "Traceback" not in stderr, stderr
     assert "no file was written" in stderr, stderr
     assert not out.exists()
