@@ -20,6 +20,7 @@ import numpy as np
 
 from . import bounds
 from ._io import OutputSet, StatusLine, safe_name
+from ._table import Column, text_table
 from .errors import InvalidInput, NumericalError, ScenarioError
 from .robot import Robot
 from .scenario import Scenario, load_scenario
@@ -45,29 +46,46 @@ def _fmt(x: float, scale: float = 1.0, digits: int = 2) -> str:
     return f"{x * scale:.{digits}f}"
 
 
+def _get(key: str, fmt: str = "{}", missing: str = "-") -> Callable[[dict], str]:
+    """A cell of the summary table: ``summary[key]`` formatted, ``missing`` when absent."""
+
+    def cell(r: dict) -> str:
+        x = r["summary"].get(key)
+        return missing if x is None else fmt.format(x)
+
+    return cell
+
+
+_SUMMARY_COLUMNS = (
+    Column("scenario", 24, lambda r: r["scenario"], align="<"),
+    Column("variant", 13, lambda r: r["variant"], align="<"),
+    Column("min clear", 10, lambda r: _fmt(r["summary"]["min_clearance_m"], 1e3), "[mm]"),
+    Column("collided", 8, lambda r: "yes" if r["summary"]["collided"] else "no"),
+    Column("min σ", 8, _get("min_sigma", "{:.4f}"), "[m/rad]"),
+    Column("max |q̇|", 9, _get("max_joint_speed", "{:.2f}"), "[rad/s]"),
+    Column(
+        "max |q̈|",
+        9,
+        lambda r: _fmt(r["summary"].get("max_joint_acceleration"), digits=1),
+        "[rad/s²]",
+    ),
+    Column(
+        "at joint",
+        12,
+        lambda r: str(r["summary"].get("max_joint_acceleration_joint") or "-")[-12:],
+        align="<",
+    ),
+    Column("modesw", 6, _get("mode_switches")),
+    Column("pairsw", 6, _get("closest_pair_switches")),
+    Column("max err", 9, lambda r: f"{r['summary']['max_tracking_error_m'] * 1e3:.2f}", "[mm]"),
+    Column("steps", 6, _get("steps", "{:d}")),
+    Column("wall", 6, _get("wall_time_s", "{:.2f}"), "[s]"),
+)
+
+
 def format_table(rows: Sequence[dict]) -> str:
     """The summary table printed by ``reproduce``/``run`` (mm and rad/s, paper-facing)."""
-    head = (
-        f"{'scenario':<24s} {'variant':<13s} {'min clear':>10s} {'collided':>8s} {'min σ':>8s} "
-        f"{'max |q̇|':>9s} {'max |q̈|':>9s} {'at joint':<12s} {'modesw':>6s} {'pairsw':>6s} "
-        f"{'max err':>9s} {'steps':>6s} {'wall':>6s}"
-    )
-    units = (
-        f"{'':<24s} {'':<13s} {'[mm]':>10s} {'':>8s} {'[m/rad]':>8s} {'[rad/s]':>9s} "
-        f"{'[rad/s²]':>9s} {'':<12s} {'':>6s} {'':>6s} {'[mm]':>9s} {'':>6s} {'[s]':>6s}"
-    )
-    lines = [head, units, "-" * len(head)]
-    for r in rows:
-        s = r["summary"]
-        lines.append(
-            f"{r['scenario']:<24s} {r['variant']:<13s} {_fmt(s['min_clearance_m'], 1e3):>10s} "
-            f"{'yes' if s['collided'] else 'no':>8s} {s['min_sigma']:8.4f} {s['max_joint_speed']:9.2f} "
-            f"{_fmt(s.get('max_joint_acceleration'), digits=1):>9s} "
-            f"{str(s.get('max_joint_acceleration_joint') or '-')[-12:]:<12s} "
-            f"{s.get('mode_switches', '-'):>6} {s.get('closest_pair_switches', '-'):>6} "
-            f"{s['max_tracking_error_m'] * 1e3:9.2f} {s['steps']:6d} {s['wall_time_s']:6.2f}"
-        )
-    return "\n".join(lines)
+    return text_table(_SUMMARY_COLUMNS, rows)
 
 
 @dataclass

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import TextIO
 
 from .._io import StatusLine
+from .._table import Column, text_table
 from ..errors import SweepError
 
 __all__ = [
@@ -438,53 +439,69 @@ def _mm(x: float) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x * 1e3:.1f}"
 
 
+def _yes(key: str) -> Callable[[dict], str]:
+    return lambda r: "yes" if r[key] else "no"
+
+
+def _acc(x: float) -> object:
+    return x if not math.isfinite(x) else round(x, 1)
+
+
+_ROW_COLUMNS = (
+    Column("method", 10, lambda r: r["method"], align="<"),
+    Column("grid", 4, lambda r: r["grid"]),
+    Column("success", 7, _yes("success")),
+    Column("collided", 8, _yes("collided")),
+    Column("min clear", 9, lambda r: _mm(r["min_clearance_m"]), "[mm]"),
+    Column("min self", 8, lambda r: _mm(r["min_self_clearance_m"]), "[mm]"),
+    Column("max err", 8, lambda r: _mm(r["max_tracking_error_m"]), "[mm]"),
+    Column("max |q̈|", 8, lambda r: _acc(r["max_joint_acceleration"]), "[rad/s²]"),
+    Column("fails", 5, lambda r: r["solver_failures"]),
+    Column("steps", 6, lambda r: r["steps"]),
+    Column("wall", 7, lambda r: f"{r['wall_time_s']:.3f}", "[s]"),
+    # one more space before the status, which is not padded (it may carry a message)
+    Column(
+        " status",
+        0,
+        lambda r: f" {r['status']}" + (f": {r['message']}" if r["message"] else ""),
+        align="<",
+    ),
+)
+
+
 def format_rows(rows: Sequence[dict]) -> str:
     """The table printed by ``--scene I``: one line per method (and grid point)."""
-    head = (
-        f"{'method':<10s} {'grid':>4s} {'success':>7s} {'collided':>8s} {'min clear':>9s} "
-        f"{'min self':>8s} {'max err':>8s} {'max |q̈|':>8s} {'fails':>5s} {'steps':>6s} "
-        f"{'wall':>7s}  status"
-    )
-    units = (
-        f"{'':<10s} {'':>4s} {'':>7s} {'':>8s} {'[mm]':>9s} {'[mm]':>8s} {'[mm]':>8s} "
-        f"{'[rad/s²]':>8s} {'':>5s} {'':>6s} {'[s]':>7s}"
-    )
-    lines = [head, units, "-" * len(head)]
-    for r in rows:
-        acc = r["max_joint_acceleration"]
-        lines.append(
-            f"{r['method']:<10s} {r['grid']:>4d} {'yes' if r['success'] else 'no':>7s} "
-            f"{'yes' if r['collided'] else 'no':>8s} {_mm(r['min_clearance_m']):>9s} "
-            f"{_mm(r['min_self_clearance_m']):>8s} {_mm(r['max_tracking_error_m']):>8s} "
-            f"{acc if not math.isfinite(acc) else round(acc, 1):>8} {r['solver_failures']:>5d} "
-            f"{r['steps']:>6d} {r['wall_time_s']:>7.3f}  {r['status']}"
-            + (f": {r['message']}" if r["message"] else "")
-        )
-    return "\n".join(lines)
+    return text_table(_ROW_COLUMNS, rows)
 
 
 def _pct(x: float) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{100 * x:5.1f}"
 
 
+def _ci(key: str) -> Callable[[tuple], str]:
+    return lambda g: _pct(g[1][key][0]) + "-" + _pct(g[1][key][1]).strip()
+
+
+_SUMMARY_COLUMNS = (
+    Column("variant", 16, lambda g: g[0], align="<"),
+    Column("runs", 6, lambda g: g[1]["n"]),
+    Column("success [%]", 11, lambda g: _pct(g[1]["success_rate"])),
+    Column("95% CI", 13, _ci("success_ci95")),
+    Column("collided [%]", 12, lambda g: _pct(g[1]["collision_rate"])),
+    Column("95% CI", 13, _ci("collision_ci95")),
+)
+
+
 def format_summary(summary: dict) -> str:
     """The table printed at the end of a sweep.
 
-    Per compared line: runs, the success and collision rates [%] with their 95 % Wilson
-    intervals.
+    Per compared line (a method, or each grid point of a method with several): runs, the
+    success and collision rates [%] with their 95 % Wilson intervals.
     """
-    head = f"{'variant':<16s} {'runs':>6s} {'success [%]':>11s} {'95% CI':>13s} {'collided [%]':>12s} {'95% CI':>13s}"
-    lines = [head, "-" * len(head)]
+    groups = []
     for m, entry in summary["methods"].items():
-        groups = [(m, entry)]
         if len(entry.get("grid", [])) > 1:
-            groups = [(f"{m}@{g['index']}", g) for g in entry["grid"]]
-        for name, s in groups:
-            lo, hi = s["success_ci95"]
-            clo, chi = s["collision_ci95"]
-            lines.append(
-                f"{name:<16s} {s['n']:>6d} {_pct(s['success_rate']):>11s} "
-                f"{_pct(lo) + '-' + _pct(hi).strip():>13s} {_pct(s['collision_rate']):>12s} "
-                f"{_pct(clo) + '-' + _pct(chi).strip():>13s}"
-            )
-    return "\n".join(lines)
+            groups += [(f"{m}@{g['index']}", g) for g in entry["grid"]]
+        else:
+            groups.append((m, entry))
+    return text_table(_SUMMARY_COLUMNS, groups)
