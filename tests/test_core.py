@@ -11,6 +11,7 @@ must record the same series as the Python loop.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import glob
 import importlib
 import math
@@ -25,6 +26,7 @@ from hypothesis import assume, given
 
 import pinavoid
 from pinavoid.obstacles import Box, Capsule, ObstacleSet, Sphere, as_obstacle_set
+from pinavoid.robot import load_robot
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
@@ -377,6 +379,39 @@ def test_whole_run_brakes_at_the_position_limits_like_the_controller(panda, monk
     monkeypatch.setattr(controller.Controller, "_braked", lambda self, q, dq: dq)
     unbraked = simulate(panda, task, panda.q0, [], o, backend="python")
     assert np.abs(unbraked.series["dq"] - a.series["dq"]).max() > 1e-3  # braking did act
+
+
+@pytest.mark.parametrize("accel", [None, 10.0], ids=["clamp", "brake-and-clamp"])
+def test_whole_run_keeps_the_bounded_joints_when_one_joint_is_unbounded(accel):
+    """A model with one unbounded joint: the C++ loop still brakes and clamps the others.
+
+    Each degree of freedom is limited on its own (``limits.dof_limits``), as
+    ``Controller.step`` does; the reference runs out of reach, so bounded joints reach their
+    limits. (The C++ loop used to clamp only when every limit was finite.)
+    """
+    from pinavoid.limits import dof_limits
+    from pinavoid.simulate import Task
+
+    robot = load_robot("panda")
+    robot.model.lowerPositionLimit[6] = -np.inf
+    robot.model.upperPositionLimit[6] = np.inf
+    robot.dof_limits = dof_limits(robot.model)
+    assert robot.dof_limits.bounded.tolist() == [True] * 6 + [False]
+    task = Task("position", velocity=[0.0, 0.0, -0.5], duration=2.0, dt=5e-3)
+    o = SolverOptions(max_joint_acceleration=accel)
+    a = simulate(robot, task, robot.q0, [], o, backend="python")
+    b = simulate(robot, task, robot.q0, [], o, backend="core")
+    assert AvoidanceSolver(robot, "position", o).backend == "core"
+    for name in ("q", "dq", "sigma_min"):
+        np.testing.assert_allclose(b.series[name], a.series[name], rtol=0, atol=1e-9, err_msg=name)
+    lim = robot.dof_limits
+    q = b.series["q"][:, :6]
+    assert np.all(q >= lim.lower[:6]) and np.all(q <= lim.upper[:6])
+    unclamped = simulate(robot, dataclasses.replace(task, enforce_position_limits=False), robot.q0)
+    over = np.maximum(
+        unclamped.series["q"][:, :6] - lim.upper[:6], lim.lower[:6] - unclamped.series["q"][:, :6]
+    )
+    assert over.max() > 0.05  # the limits did act
 
 
 def test_acceleration_limit_where_a_row_moves_one_joint_alone(r3, monkeypatch):

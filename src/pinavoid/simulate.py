@@ -477,7 +477,7 @@ def _run_core(solver, task, q0, x0, R0, obs, rec, report_every, progress) -> Non
     t = np.arange(n + 1) * task.dt
     x_ref, v_ref = _reference_series(task, t, x0)
     pos, vel = _obstacle_series(obs, t)
-    lo, hi = solver.robot.position_limits
+    lim = solver.robot.dof_limits  # +-inf on unbounded degrees of freedom (nq == nv here)
     inputs = {
         "x_ref": x_ref,
         "v_ref": v_ref,
@@ -488,9 +488,10 @@ def _run_core(solver, task, q0, x0, R0, obs, rec, report_every, progress) -> Non
         "dt": float(task.dt),
         "feedback_gain": float(task.feedback_gain),
         "pose": task.kind == "pose",
-        "clamp": bool(
-            task.enforce_position_limits and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
-        ),
+        # as Controller.step: brake and clamp every bounded degree of freedom
+        "clamp": bool(task.enforce_position_limits and lim.bounded.any()),
+        "q_lo": np.ascontiguousarray(lim.lower, dtype=float),
+        "q_hi": np.ascontiguousarray(lim.upper, dtype=float),
         "p_dim": 2 if task.kind == "planar" else 3,
         "obstacles": obs,
     }

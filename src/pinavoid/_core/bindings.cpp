@@ -304,8 +304,11 @@ class Core {
                   vec(rec, "self_clearance", rows), vec(rec, "nonfinite", rows)};
     if (out.q.cols() != model_.nq || out.dq.cols() != am_.nv)
       throw nb::value_error("run: wrong columns in q or dq");
+    // the per-DOF limits the loop brakes and clamps at (limits.dof_limits: +-inf on the
+    // unbounded ones), not the model's limits the joint-limit push reads
+    const Vec q_lo = vec(inputs, "q_lo", am_.nv), q_hi = vec(inputs, "q_hi", am_.nv);
     const Index n = rows - 1;
-    pinavoid::run(model_, data_, am_, *ad_, obs_, q0, am_.q_lower, am_.q_upper, in, out,
+    pinavoid::run(model_, data_, am_, *ad_, obs_, q0, q_lo, q_hi, in, out,
                   std::max(1, report_every), [&](Index i) {
                     if (PyErr_CheckSignals() != 0) throw nb::python_error();
                     if (!progress.is_none())
