@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from hypothesis import assume, given
+from hypothesis import strategies as st
 
 import pinavoid
 from pinavoid.obstacles import Box, Capsule, ObstacleSet, Sphere, as_obstacle_set
@@ -30,7 +31,7 @@ from pinavoid.robot import load_robot
 from pinavoid.scenario import load_scenario
 from pinavoid.simulate import simulate
 from pinavoid.solver import PAPER_LAW, AvoidanceSolver, SolverOptions
-from test_properties import SETTINGS, _load, chains
+from test_properties import SETTINGS, _load, _random_q, chains, fractions, vec3
 
 try:
     import pinavoid._core as core
@@ -326,6 +327,37 @@ def _runs():
 # the runs part (here after step ~3340 of 3400,
 # once sigma_min < 0.01: 1e-15 apart at step 3340, 1e-12 at 3360, 0.3 rad at the end). Every damped run agrees throughout.
 DIVERGES = {("paper_singularity", "before")}
+
+
+@SETTINGS
+@given(chains(min_joints=3, max_joints=8), fractions, vec3(-1.0, 1.0), st.data())
+def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
+    """Random chains (mimic joints too), a sphere coming at the hand, a reference that runs
+    out of reach (the position limits, and the acceleration limits when set, act): the C++
+    loop records the Python loop's series."""
+    from pinavoid.simulate import Task
+
+    urdf, _ = chain
+    robot = _load(urdf)
+    assume(robot.nq == robot.nv)  # continuous joints (cos/sin pairs) run the Python step
+    q0 = _random_q(robot, fr)
+    accel = data.draw(st.sampled_from([None, 8.0]), label="max_joint_acceleration")
+    gain = data.draw(st.sampled_from([0.0, 2.0]), label="feedback_gain")
+    o = SolverOptions(max_joint_acceleration=accel)
+    assert AvoidanceSolver(robot, "position", o).backend == "core"
+    u = np.array(v) / max(np.linalg.norm(v), 1e-9)
+    hand = robot.ee_position(q0)
+    sphere = Sphere(hand + 0.15 * u, 0.03, velocity=-0.3 * u)
+    task = Task("position", velocity=1.5 * u, duration=0.4, dt=4e-3, feedback_gain=gain)
+    a = simulate(robot, task, q0, [sphere], o, backend="python")
+    b = simulate(robot, task, q0, [sphere], o, backend="core")
+    for name, x in a.series.items():
+        y = b.series[name]
+        if x.dtype.kind in "iub":
+            np.testing.assert_array_equal(y, x, err_msg=name)
+        else:  # ddq is a difference of velocities over dt: 1e-9 in dq is 2e-9 / dt in ddq
+            tol = 2e-9 / task.dt if name == "ddq" else 1e-9
+            np.testing.assert_allclose(y, x, rtol=0, atol=tol, err_msg=name)
 
 
 @pytest.mark.slow
