@@ -332,8 +332,8 @@ DIVERGES = {("paper_singularity", "before")}
 @SETTINGS
 @given(chains(min_joints=3, max_joints=8), fractions, vec3(-1.0, 1.0), st.data())
 def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
-    """Random chains (mimic joints too), a sphere coming at the hand, a reference that runs
-    out of reach (the position limits, and the acceleration limits when set, act): the C++
+    """Random chains (mimic joints too), position and pose tasks, a sphere coming at the
+    hand, a reference that runs out of reach (the position limits, and the acceleration limits when set, act): the C++
     loop records the Python loop's series."""
     from pinavoid.simulate import Task
 
@@ -343,12 +343,14 @@ def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
     q0 = _random_q(robot, fr)
     accel = data.draw(st.sampled_from([None, 8.0]), label="max_joint_acceleration")
     gain = data.draw(st.sampled_from([0.0, 2.0]), label="feedback_gain")
+    kind = data.draw(st.sampled_from(["position", "pose"]), label="task")
     o = SolverOptions(max_joint_acceleration=accel)
-    assert AvoidanceSolver(robot, "position", o).backend == "core"
+    assert AvoidanceSolver(robot, kind, o).backend == "core"
     u = np.array(v) / max(np.linalg.norm(v), 1e-9)
     hand = robot.ee_position(q0)
     sphere = Sphere(hand + 0.15 * u, 0.03, velocity=-0.3 * u)
-    task = Task("position", velocity=1.5 * u, duration=0.4, dt=4e-3, feedback_gain=gain)
+    xdot = np.concatenate([1.5 * u, [0.4, -0.3, 0.8]]) if kind == "pose" else 1.5 * u
+    task = Task(kind, velocity=xdot, duration=0.4, dt=4e-3, feedback_gain=gain)
     a = simulate(robot, task, q0, [sphere], o, backend="python")
     b = simulate(robot, task, q0, [sphere], o, backend="core")
     for name, x in a.series.items():
