@@ -7,7 +7,10 @@ For each case the script runs itself twice under ``valgrind --tool=callgrind`` (
 about +-3k instructions for the panda cases at N = 5000 (less for the 3R). Slow: ~1-2 min per
 case under valgrind.
 
-    python benchmarks/step_instructions.py [--n 5000] [3r panda default 3r_python]
+    python benchmarks/step_instructions.py [--n 5000] [3r panda default 3r_python tick]
+
+``tick`` is one ``Controller.step`` instead (panda pose task with feedback along the
+recorded trajectory, default options, the sphere sensed at its recorded position).
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import re
 import subprocess
 import sys
 
-CASES = ("3r", "panda", "default", "3r_python")
+CASES = ("3r", "panda", "default", "3r_python", "tick")
 
 
 def child(case: str, n: int) -> None:
@@ -29,7 +32,9 @@ def child(case: str, n: int) -> None:
     from pinavoid.robot import load_robot
     from pinavoid.solver import AvoidanceSolver, SolverOptions
 
-    if case.startswith("3r"):
+    if case == "tick":
+        f = _controller_tick()
+    elif case.startswith("3r"):
         robot = load_robot("planar_3r")
         traj = planar_trajectory(robot)
         backend = "python" if case == "3r_python" else "core"
@@ -44,6 +49,34 @@ def child(case: str, n: int) -> None:
         f(k)
     for k in range(n):
         f(k)
+
+
+def _controller_tick():
+    """``f(k)``: one ``Controller.step`` on sample ``k`` of the panda's recorded trajectory."""
+    import numpy as np
+    import pinocchio as pin
+
+    from pinavoid.bench.scenes import arm_trajectory, panda_scene
+    from pinavoid.controller import Controller, Target
+    from pinavoid.robot import load_robot
+    from pinavoid.solver import SolverOptions
+
+    robot = load_robot("panda")
+    traj = arm_trajectory(robot)
+    scene = panda_scene(robot, 1)
+    sets = traj.sensed_sets(scene)
+    qs = [np.ascontiguousarray(q) for q in traj.q]
+    targets = [Target.pose(pin.SE3(np.eye(3), robot.ee_position(q)), gain=1.0) for q in traj.q]
+    seen = [s.positions(float(t)) for s, t in zip(sets, traj.t, strict=True)]
+    ctrl = Controller(robot, "pose", SolverOptions(), dt=1e-3, obstacles=sets[0])
+    clock = [0.0]
+
+    def f(k: int):
+        i = k % len(qs)
+        clock[0] += 1e-3
+        return ctrl.step(qs[i], targets[i], t=clock[0], obstacle_positions=seen[i])
+
+    return f
 
 
 def count(case: str, n: int) -> int:

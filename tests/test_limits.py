@@ -230,3 +230,76 @@ def test_free_flyer_and_spherical_joints_are_unbounded(tmp_path):
     lim = dof_limits(model)
     assert model.nv == 10 and np.all(np.isinf(lim.lower[:6])) and np.all(np.isinf(lim.upper[:6]))
     np.testing.assert_array_equal(lim.bounded[6:], [False, True, True, False])
+
+
+# ---------------------------------------------------------------- prepared per-tick limits
+MIMIC_URDF = """<?xml version="1.0"?>
+<robot name="mimic">
+<link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/>
+<joint name="r1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+  <limit lower="-2.0" upper="2.5" effort="1" velocity="1"/></joint>
+<joint name="m2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0"/>
+  <axis xyz="0 1 0"/><limit lower="-9" upper="9" effort="1" velocity="1"/>
+  <mimic joint="r1" multiplier="0.5" offset="0.1"/></joint>
+<joint name="p3" type="prismatic"><parent link="l2"/><child link="l3"/><origin xyz="0.2 0 0"/>
+  <axis xyz="1 0 0"/><limit lower="-0.1" upper="0.2" effort="1" velocity="1"/></joint>
+<joint name="r4" type="revolute"><parent link="l3"/><child link="l4"/><axis xyz="1 0 0"/>
+  <limit lower="-1.0" upper="1.0" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+def _plain_clamp(q, dq, dt, lim):
+    """The clamp, one degree of freedom at a time, from its definition (clamp_step_q)."""
+    out = dq.copy()
+    for k in range(len(dq)):
+        if lim.q_index[k] < 0:
+            continue
+        x = q[lim.q_index[k]]
+        lo, hi = (lim.lower[k] - x) / dt, (lim.upper[k] - x) / dt
+        hi, lo = max(hi, 0.0), min(lo, 0.0)  # outside the range: may only move back
+        out[k] = min(max(dq[k], lo), hi)
+    return out
+
+
+@pytest.mark.parametrize("which", ["panda", "mimic", "mixed", "one_unbounded"])
+def test_prepared_limits_clamp_and_clip_as_the_reference_functions(which, mixed, tmp_path, rng):
+    """``_StepLimits`` (the Controller's per-tick limits) against ``clamp_step_q`` (Pinocchio's
+    difference), a per-DOF loop and ``Robot.clip_to_limits``, bit for bit, also from
+    configurations outside the limits."""
+    import pinocchio as pin
+
+    import pinavoid
+    from pinavoid.limits import _StepLimits, clamp_step_q, dof_limits
+
+    if which == "mixed":
+        robot = mixed
+    elif which == "mimic":
+        p = tmp_path / "mimic.urdf"
+        p.write_text(MIMIC_URDF)
+        robot = pinavoid.load_robot(p)
+        assert robot.model.nq == robot.model.nv == 3
+    else:
+        robot = pinavoid.load_robot("panda")
+        if which == "one_unbounded":
+            robot.model.lowerPositionLimit[3] = -np.inf
+            robot.dof_limits = dof_limits(robot.model)
+    lim = robot.dof_limits
+    prepared = _StepLimits(robot.model, lim)
+    assert prepared._vector == (which != "mixed")
+    lo = np.where(np.isfinite(lim.lower), lim.lower, -np.pi)
+    hi = np.where(np.isfinite(lim.upper), lim.upper, np.pi)
+    clamped = 0
+    for dt in (0.001, 0.01, 0.1):
+        for _ in range(100):
+            v = rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo))  # some outside
+            q = robot.q_from_dof(v) if which == "mixed" else v
+            dq = rng.normal(0.0, 5.0, robot.nv)
+            out = prepared.clamp(q, dq, dt)
+            ref = clamp_step_q(robot.model, q, dq, dt, lim)
+            assert out.tobytes() == ref.tobytes()
+            assert out.tobytes() == _plain_clamp(q, dq, dt, lim).tobytes()
+            clamped += int(np.any(out != dq))
+            q1 = np.asarray(pin.integrate(robot.model, q, out * dt))
+            assert prepared.clip(q1).tobytes() == robot.clip_to_limits(q1).tobytes()
+    assert clamped > 50  # the limits did act

@@ -55,7 +55,7 @@ import pinocchio as pin
 from ._validate import finite_float, finite_vector, positive
 from .distance import PairDistance
 from .errors import InvalidInput
-from .limits import _clamp_step_q
+from .limits import _StepLimits
 from .obstacles import Obstacle, ObstacleSet, as_obstacle_set
 from .robot import Robot
 from .solver import TASK_KINDS, AvoidanceSolver, SolverOptions, SolverState, StepDiagnostics
@@ -262,8 +262,8 @@ class Controller:
         self.enforce_position_limits = bool(enforce_position_limits)
         self._p_dim = 2 if task == "planar" else 3
         acc = self.solver.acceleration_limits
-        lim = robot.dof_limits
-        self._brake = acc is not None and self.enforce_position_limits and bool(lim.bounded.any())
+        self._limits = _StepLimits(robot.model, robot.dof_limits)
+        self._brake = acc is not None and self.enforce_position_limits and self._limits.any
         self.reset()
 
     def reset(self) -> None:
@@ -320,12 +320,12 @@ class Controller:
                     "target.position", f"expected {self._p_dim} entries, got {ref.size}"
                 )
             e = ref[: self._p_dim] - M.translation[: self._p_dim]
-            p_err = float(np.linalg.norm(e))
+            p_err = math.sqrt(e.dot(e))  # np.linalg.norm's sum, bit for bit
             if K:  # K = 0 leaves the feed-forward bit for bit (the open loop)
                 xdot[: self._p_dim] += K * e
         if target.rotation is not None:
             w = pin.log3(target.rotation @ M.rotation.T)
-            r_err = float(np.linalg.norm(w))
+            r_err = math.sqrt(w.dot(w))
             if K:
                 xdot[3:6] += K * w
         return xdot, p_err, r_err
@@ -400,13 +400,13 @@ class Controller:
             if self._brake:
                 dq_out = self._braked(q, dq_out)
             # the solver's dq is a finite (nv,) float64 vector: no re-validation
-            dq_out = _clamp_step_q(self.robot.model, q, dq_out, self.dt, self.robot.dof_limits)
-        clamped = bool(np.any(dq_out != dq))
+            dq_out = self._limits.clamp(q, dq_out, self.dt)
+        clamped = bool((dq_out != dq).any())
         # the executed velocity is what the next tick's acceleration limit starts from
         self.state = diag.state._replace(dq=dq_out) if diag.state is not None else None
         q_next = np.asarray(pin.integrate(self.robot.model, q, dq_out * self.dt))
         if self.enforce_position_limits:
-            q_next = self.robot.clip_to_limits(q_next)  # rounding in q + dq*dt only
+            q_next = self._limits.clip(q_next)  # rounding in q + dq*dt only
         # the exact clearance, also when no pair is within d1 (in C++ on the core)
         pair = diag.closest
         if pair is None and len(obs):
@@ -424,12 +424,12 @@ class Controller:
 
     def _braked(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """``dq`` with the speed towards each bounded joint's limit within :func:`braking_bound`."""
-        lim = self.robot.dof_limits
+        lim = self._limits
         b = lim.bounded
         acc = self.solver.acceleration_limits[b]
-        x = q[lim.q_index[b]]
-        up = braking_bound(lim.upper[b] - x, acc, self.dt)
-        lo = braking_bound(x - lim.lower[b], acc, self.dt)
+        x = q[lim.index]
+        up = braking_bound(lim.upper - x, acc, self.dt)
+        lo = braking_bound(x - lim.lower, acc, self.dt)
         out = dq.copy()
         out[b] = np.clip(dq[b], -lo, up)
         return out
@@ -440,6 +440,6 @@ def _points(name: str, value, k: int) -> np.ndarray:
     p = np.array(value, dtype=float)
     if p.ndim == 1 and k == 1:
         p = p[None]
-    if p.shape != (k, 3) or not np.all(np.isfinite(p)):
+    if p.shape != (k, 3) or not np.isfinite(p).all():
         raise InvalidInput(name, f"expected finite shape ({k}, 3), got {p.shape}")
     return p

@@ -250,6 +250,55 @@ def _clamp_step_q(model: pin.Model, q: np.ndarray, dq: np.ndarray, dt: float, li
     return np.clip(dq, vmin, vmax)
 
 
+class _StepLimits:
+    """The bounded degrees of freedom of a model, prepared once for a loop's every tick.
+
+    :meth:`clamp` is :func:`clamp_step_q` and :meth:`clip` is
+    :meth:`pinavoid.robot.Robot.clip_to_limits`, bit for bit, on validated inputs. On a model
+    whose configurations are vectors (``nq == nv``: revolute, prismatic, mimic joints),
+    ``pin.difference(q, x)`` is ``x - q`` and the clamp subtracts directly.
+
+    Args:
+        model: the Pinocchio model.
+        limits: its :class:`DofLimits`.
+    """
+
+    def __init__(self, model: pin.Model, limits: DofLimits):
+        self.model = model
+        self.limits = limits
+        self.bounded = limits.bounded  #: mask, shape (nv,)
+        self.any = bool(self.bounded.any())  #: some degree of freedom is bounded
+        self.index = limits.q_index[self.bounded]  #: their coordinates in q
+        self.lower = limits.lower[self.bounded]  #: their lower limits
+        self.upper = limits.upper[self.bounded]  #: their upper limits
+        # nq == nv: every joint's configuration is a vector (mimic joints have none), so
+        # each bounded degree of freedom's coordinate in q is its own index in v
+        self._vector = model.nq == model.nv and np.array_equal(
+            self.index, np.flatnonzero(self.bounded)
+        )
+
+    def clamp(self, q: np.ndarray, dq: np.ndarray, dt: float) -> np.ndarray:
+        """:func:`clamp_step_q` for float64 ``q`` (nq,) and ``dq`` (nv,), ``dt`` > 0 [s]."""
+        if not self._vector:
+            return _clamp_step_q(self.model, q, dq, dt, self.limits)
+        out = dq.copy()
+        if not self.any:
+            return out
+        x = q[self.index]
+        vmin = (self.lower - x) / dt
+        vmax = (self.upper - x) / dt
+        vmax[vmax < 0.0] = 0.0  # outside the range on one side: may still move inwards
+        vmin[vmin > 0.0] = 0.0
+        out[self.bounded] = np.clip(dq[self.bounded], vmin, vmax)
+        return out
+
+    def clip(self, q: np.ndarray) -> np.ndarray:
+        """A copy of ``q`` (nq,) with every bounded coordinate clipped into its limits."""
+        out = q.copy()
+        out[self.index] = np.clip(q[self.index], self.lower, self.upper)
+        return out
+
+
 def within_limits(q_series, lower, upper, tol: float = 1e-9) -> bool:
     """True when every configuration of ``q_series`` (shape (T, nv)) is inside the limits."""
     qs = np.atleast_2d(np.asarray(q_series, dtype=float))

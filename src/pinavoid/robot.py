@@ -247,7 +247,7 @@ class Robot:
             raise ConfigurationError(
                 name, f"expected {self.nq} entries for {self.name}, got {arr.size}"
             )
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ConfigurationError(name, f"must be finite, got {arr.tolist()}")
         if self._has_lie_joints and not pin.isNormalized(self.model, arr, 1e-6):
             bad = [

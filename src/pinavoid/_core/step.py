@@ -351,13 +351,14 @@ class CoreStep:
         ``None`` without obstacles. Writes the forward kinematics of ``q`` into the solver's
         ``data``.
         """
-        pos, _ = self._place(obs, t)
-        r = self.core.closest_pair(q, pos)
+        if obs is not self._obs_set:
+            self._use(obs)
+        r = self.core.closest_pair(q, obs.positions(t))
         if r is None:
             return None
         d, li, k, jid, p1, local, p2, n = r
-        vel = np.array(obs.velocities(t)[k], dtype=float)
-        return PairDistance(d, self._links[li], li, jid, k, p1, local, p2, n, vel)
+        vel = np.array(obs.velocities(t)[k], dtype=float)  # the pair's obstacle only
+        return _record(PairDistance, (d, self._links[li], li, jid, k, p1, local, p2, n, vel))
 
     def _run(self, q0, inputs: dict, rec: dict, report_every: int, progress) -> None:
         """The simulation loop in C++ (see :func:`pinavoid.simulate.simulate`)."""
