@@ -106,3 +106,35 @@ def test_one_scene_alone_equals_its_rows_in_the_sweep(tmp_path, smoke_local, cap
     assert len(pages) == len(ok) and all(p.startswith("scene_000002_") for p in pages)
     html = (out / pages[0]).read_text()
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:200].lower()
+
+
+def _log_in_worker(level: int) -> str:
+    import logging
+    import os
+
+    logging.getLogger("distributed.worker").log(level, "pinavoid-test-message")
+    return str(os.getpid())
+
+
+def test_local_cluster_workers_log_nothing_below_critical(capfd):
+    """The local cluster's worker processes print no ERROR (an interrupted sweep closes the
+    scheduler first; a worker's heartbeat then logs an ERROR with a traceback) but still a
+    CRITICAL; a second local cluster starts without a port warning."""
+    import logging
+    import os
+    import warnings
+
+    engine = DaskEngine(1)
+    try:
+        pids = engine._client.run(_log_in_worker, logging.ERROR)
+        assert all(pid != str(os.getpid()) for pid in pids.values())  # another process
+        engine._client.run(_log_in_worker, logging.CRITICAL)
+        # a second local cluster (its scheduler's HTTP port 8787 is taken): no warning
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            DaskEngine(1).close()
+        assert not [w for w in caught if "already in use" in str(w.message)], caught
+    finally:
+        engine.close()
+    err = capfd.readouterr().err
+    assert err.count("pinavoid-test-message") == 1 and "CRITICAL" in err, err

@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -247,13 +248,23 @@ class DaskEngine(Engine):
             if scheduler is None:
                 # the worker processes inherit an ignored SIGINT (a Ctrl-C reaches the whole
                 # process group: only this process must react, then close the cluster)
-                with _sigint_ignored():
+                # its scheduler serves HTTP (health, metrics) on 8787 or, when that port
+                # is taken (another cluster, a notebook's), on a random one with a
+                # UserWarning: no dashboard is used here, so the port does not matter
+                with _sigint_ignored(), warnings.catch_warnings():
+                    warnings.filterwarnings(
+                        "ignore", message=r"Port \d+ is already in use", category=UserWarning
+                    )
                     self._cluster = LocalCluster(
                         n_workers=workers,
                         threads_per_worker=1,
                         processes=True,
                         dashboard_address=None,
-                        silence_logs=40,  # logging.ERROR: no worker chatter on stderr
+                        # logging.CRITICAL in the workers: no worker chatter on stderr, also
+                        # not the ERROR a worker's heartbeat logs when an interrupted sweep
+                        # closes the scheduler first (a scene's own error reaches the client
+                        # as its exception, a dead worker as KilledWorker)
+                        silence_logs=50,
                     )
                 self._client = Client(self._cluster)
             else:
