@@ -332,8 +332,9 @@ DIVERGES = {("paper_singularity", "before")}
 @SETTINGS
 @given(chains(min_joints=3, max_joints=8), fractions, vec3(-1.0, 1.0), st.data())
 def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
-    """Random chains (mimic joints too), position and pose tasks, a sphere coming at the
-    hand, a reference that runs out of reach (the position limits, and the acceleration limits when set, act): the C++
+    """Random chains (mimic joints too), position and pose tasks, a sphere, capsule or box
+    coming at the hand and up to two more moving near the base, a reference that runs out
+    of reach (the position limits, and the acceleration limits when set, act): the C++
     loop records the Python loop's series."""
     from pinavoid.simulate import Task
 
@@ -348,11 +349,23 @@ def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
     assert AvoidanceSolver(robot, kind, o).backend == "core"
     u = np.array(v) / max(np.linalg.norm(v), 1e-9)
     hand = robot.ee_position(q0)
-    sphere = Sphere(hand + 0.15 * u, 0.03, velocity=-0.3 * u)
+    # one shape coming at the hand, up to two more passing near the chain's base
+    shapes = data.draw(st.lists(st.sampled_from(["sphere", "capsule", "box"]), min_size=1,
+                                max_size=3), label="shapes")  # fmt: skip
+    obstacles = []
+    for i, shape in enumerate(shapes):
+        c = hand + 0.15 * u if i == 0 else np.array(data.draw(vec3(-0.4, 0.4), label="centre"))
+        vel = -0.3 * u if i == 0 else np.array(data.draw(vec3(-0.3, 0.3), label="velocity"))
+        if shape == "sphere":
+            obstacles.append(Sphere(c, 0.03, velocity=vel))
+        elif shape == "capsule":
+            obstacles.append(Capsule(c, 0.02, 0.1, axis=(1.0, 0.5, 0.2), velocity=vel))
+        else:
+            obstacles.append(Box(c, size=(0.06, 0.04, 0.08), velocity=vel))
     xdot = np.concatenate([1.5 * u, [0.4, -0.3, 0.8]]) if kind == "pose" else 1.5 * u
     task = Task(kind, velocity=xdot, duration=0.4, dt=4e-3, feedback_gain=gain)
-    a = simulate(robot, task, q0, [sphere], o, backend="python")
-    b = simulate(robot, task, q0, [sphere], o, backend="core")
+    a = simulate(robot, task, q0, obstacles, o, backend="python")
+    b = simulate(robot, task, q0, obstacles, o, backend="core")
     for name, x in a.series.items():
         y = b.series[name]
         if x.dtype.kind in "iub":
