@@ -22,7 +22,8 @@ def run_all(tmp_path_factory):
             "-m",
             "pinavoid.cli",
             "run",
-            *map(str, SHIPPED.values()),
+            # every other one by its shipped name (as `pinavoid scenarios` lists it)
+            *(name if i % 2 else str(path) for i, (name, path) in enumerate(SHIPPED.items())),
             "--out",
             str(out),
             "--no-figures",
@@ -32,6 +33,18 @@ def run_all(tmp_path_factory):
         timeout=300,
     )
     return proc, out
+
+
+@pytest.mark.parametrize(
+    ("command", "listed"), [("run", "paper_singularity"), ("sweep", "arms_moving_spheres")]
+)
+def test_an_unknown_bare_name_lists_the_shipped_ones(tmp_path, capsys, command, listed):
+    from pinavoid.cli import main
+
+    assert main([command, "paper_singularty", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "paper_singularty: no such file, nor a shipped" in err and listed in err, err
+    assert not (tmp_path / "out").exists()
 
 
 def test_run_exits_zero_and_prints_the_table(run_all):

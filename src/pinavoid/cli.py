@@ -8,6 +8,7 @@ SIGTERM or a full disk removes what it had staged (docs/guarantees.md).
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import traceback
@@ -54,9 +55,30 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
-def _cmd_run(args) -> int:
-    from .runner import plan_runs, run_scenarios
+def _shipped_or_file(arg: str, shipped: dict, error, what: str):
+    """``arg`` as a file, or the shipped file of that name when no such file exists.
 
+    A path (with a folder or a ``.toml`` suffix) is returned as it is: reading it reports
+    what is wrong with it.
+
+    Raises:
+        ``error`` (a :class:`ScenarioError` kind): a bare name that is neither a file nor a
+        shipped one; the message lists the shipped names.
+    """
+    if os.path.lexists(arg) or os.sep in arg or "/" in arg or arg.endswith(".toml"):
+        return arg
+    if arg in shipped:
+        return shipped[arg]
+    raise error(arg, "", f"no such file, nor a shipped {what} (shipped: {', '.join(shipped)})")
+
+
+def _cmd_run(args) -> int:
+    from .errors import ScenarioError
+    from .runner import plan_runs, run_scenarios
+    from .scenario import shipped_scenarios
+
+    shipped = shipped_scenarios()
+    args.scenario = [_shipped_or_file(a, shipped, ScenarioError, "scenario") for a in args.scenario]
     if args.check:
         plan = plan_runs(
             args.scenario,
@@ -114,14 +136,11 @@ def _cmd_bench(args) -> int:
 def _cmd_sweep(args) -> int:
     import json
 
-    from .errors import InvalidInput
+    from .errors import InvalidInput, SweepError
     from .sweep.run import format_rows, format_summary, run_single, run_sweep
     from .sweep.spec import load_spec, shipped_specs
 
-    path = args.spec
-    if not Path(path).exists() and path in shipped_specs():  # a shipped spec's name: "smoke"
-        path = shipped_specs()[path]
-    spec = load_spec(path)
+    spec = load_spec(_shipped_or_file(args.spec, shipped_specs(), SweepError, "sweep spec"))
     if args.scene is not None:
         if args.scenes is not None:
             raise InvalidInput("--scene", "runs one scene; drop --scenes")
@@ -224,7 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_reproduce)
 
     s = sub.add_parser("run", help="run scenario file(s) (TOML); write summary.json, .npz, figures")
-    s.add_argument("scenario", nargs="+", help="scenario .toml file(s)")
+    s.add_argument(
+        "scenario",
+        nargs="+",
+        help="scenario .toml file(s), or shipped scenarios by name (pinavoid scenarios)",
+    )
     s.add_argument("--out", required=True, help="output folder")
     run_flags(s)
     s.add_argument(
