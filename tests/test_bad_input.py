@@ -610,6 +610,20 @@ def test_api_unknown_robot():
     with pytest.raises(RobotNotFound) as ei:
         pinavoid.load_robot("robbie")
     assert "planar_3r" in ei.value.known
+    assert "did you mean" not in str(ei.value)  # nothing close
+    with pytest.raises(RobotNotFound, match=r"\(did you mean 'panda'\?\)"):
+        pinavoid.load_robot("pandaa")
+
+
+def test_did_you_mean_offers_the_closest_valid_name_only_when_close():
+    from pinavoid.errors import did_you_mean
+
+    assert did_you_mean("xarm", ["panda", "xarm7", "ur5"]) == " (did you mean 'xarm7'?)"
+    assert did_you_mean("panda_hnd", ["panda_hand", "panda_link8"]) == (
+        " (did you mean 'panda_hand'?)"
+    )
+    assert did_you_mean("kuka", ["panda", "xarm7", "ur5"]) == ""
+    assert did_you_mean("anything", []) == ""
 
 
 def test_api_unknown_frame(r3):

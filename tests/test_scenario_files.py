@@ -44,6 +44,8 @@ def test_an_unknown_bare_name_lists_the_shipped_ones(tmp_path, capsys, command, 
     assert main([command, "paper_singularty", "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "paper_singularty: no such file, nor a shipped" in err and listed in err, err
+    if command == "run":
+        assert "(did you mean 'paper_singularity'?)" in err, err
     assert not (tmp_path / "out").exists()
 
 

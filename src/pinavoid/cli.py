@@ -16,7 +16,7 @@ import warnings
 from pathlib import Path
 
 from . import __version__
-from .errors import PinavoidError
+from .errors import PinavoidError, did_you_mean
 
 __all__ = ["main"]
 
@@ -69,7 +69,12 @@ def _shipped_or_file(arg: str, shipped: dict, error, what: str):
         return arg
     if arg in shipped:
         return shipped[arg]
-    raise error(arg, "", f"no such file, nor a shipped {what} (shipped: {', '.join(shipped)})")
+    raise error(
+        arg,
+        "",
+        f"no such file, nor a shipped {what}{did_you_mean(arg, shipped)} "
+        f"(shipped: {', '.join(shipped)})",
+    )
 
 
 def _cmd_run(args) -> int:

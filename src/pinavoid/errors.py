@@ -17,6 +17,14 @@ def _choices(valid: Iterable[str], limit: int = 40) -> str:
     return f"[{shown}]"
 
 
+def did_you_mean(name: object, valid: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the valid name closest to a mistyped one, else ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(name), list(valid), n=1, cutoff=0.75)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
 class PinavoidError(Exception):
     """Base class of every error pinavoid raises on bad input or bad state."""
 
@@ -47,8 +55,8 @@ class RobotNotFound(PinavoidError):
         self.source = source
         self.known = tuple(known)
         super().__init__(
-            f"robot {source!r} is not a URDF file nor a known robot name; "
-            f"known names: {_choices(self.known, limit=200)}"
+            f"robot {source!r} is not a URDF file nor a known robot name"
+            f"{did_you_mean(source, self.known)}; known names: {_choices(self.known, limit=200)}"
         )
 
 
@@ -91,7 +99,9 @@ class FrameNotFound(PinavoidError):
     def __init__(self, frame: str, valid: Sequence[str], what: str = "frame"):
         self.frame = frame
         self.valid = tuple(valid)
-        super().__init__(f"{what} {frame!r} not in {_choices(self.valid)}")
+        super().__init__(
+            f"{what} {frame!r} not in {_choices(self.valid)}{did_you_mean(frame, self.valid)}"
+        )
 
 
 class ConfigurationError(InvalidInput):
