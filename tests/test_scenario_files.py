@@ -169,3 +169,18 @@ def test_the_documented_complete_example_parses_and_runs(tmp_path):
 
     summary = run_scenarios([sc], tmp_path / "out", figures=False)
     assert set(summary["runs"]["my_scenario"]) == {"before", "after"}
+
+
+def test_scenarios_lists_every_shipped_file_with_the_descriptions_in_one_column(capsys):
+    from pinavoid.cli import main
+
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 * len(SHIPPED)
+    starts = set()
+    for (name, path), head, where in zip(SHIPPED.items(), lines[::2], lines[1::2], strict=True):
+        assert head.startswith(name + " ") and where.strip() == str(path)
+        description = load_scenario(path).description
+        starts.add(head.index(description))
+        assert len(where) - len(where.lstrip()) == head.index(description)
+    assert len(starts) == 1  # one column, also after the longest name

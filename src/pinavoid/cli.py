@@ -105,10 +105,12 @@ def _cmd_run(args) -> int:
 def _cmd_scenarios(args) -> int:
     from .scenario import load_scenario, shipped_scenarios
 
-    for name, path in shipped_scenarios().items():
+    shipped = shipped_scenarios()
+    width = max(map(len, shipped), default=0) + 1  # every description starts in one column
+    for name, path in shipped.items():
         sc = load_scenario(path)
-        print(f"{name:<28s} {sc.description}")
-        print(f"{'':<28s} {path}")
+        print(f"{name:<{width}s} {sc.description}")
+        print(f"{'':<{width}s} {path}")
     return 0
 
 
