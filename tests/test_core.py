@@ -329,13 +329,25 @@ def _runs():
 DIVERGES = {("paper_singularity", "before")}
 
 
+#: Steps of each compared stretch, and where the stretches start along the reference run.
+STRETCH, STRETCH_STARTS = 8, (0, 20, 40, 60, 80)
+
+
 @SETTINGS
 @given(chains(min_joints=3, max_joints=8), fractions, vec3(-1.0, 1.0), st.data())
-def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
+def test_runs_agree_on_random_chains(chain, fr, v, data):
     """Random chains (mimic joints too), position and pose tasks, a sphere, capsule or box
     coming at the hand and up to two more moving near the base, a reference that runs out
     of reach (the position limits, and the acceleration limits when set, act): the C++
-    loop records the Python loop's series."""
+    loop records the Python loop's series.
+
+    The loops are compared over stretches of 8 steps started from states along a 100-step
+    Python run (the obstacles where they are by then), not over the whole run: random
+    scenes include near-singular arms and arms deep inside a box that chatter (a step's
+    difference grows x3 per step), where any round-off difference between the two SVDs
+    (LAPACK's gesdd, the core's one-sided Jacobi) grows until free runs part (1e-14 ->
+    1e-8 over 60 steps, seen). Both whole runs keep every bounded joint inside its limits.
+    """
     from pinavoid.simulate import Task
 
     urdf, _ = chain
@@ -352,27 +364,48 @@ def test_whole_runs_agree_on_random_chains(chain, fr, v, data):
     # one shape coming at the hand, up to two more passing near the chain's base
     shapes = data.draw(st.lists(st.sampled_from(["sphere", "capsule", "box"]), min_size=1,
                                 max_size=3), label="shapes")  # fmt: skip
-    obstacles = []
+    motions = []
     for i, shape in enumerate(shapes):
         c = hand + 0.15 * u if i == 0 else np.array(data.draw(vec3(-0.4, 0.4), label="centre"))
         vel = -0.3 * u if i == 0 else np.array(data.draw(vec3(-0.3, 0.3), label="velocity"))
-        if shape == "sphere":
-            obstacles.append(Sphere(c, 0.03, velocity=vel))
-        elif shape == "capsule":
-            obstacles.append(Capsule(c, 0.02, 0.1, axis=(1.0, 0.5, 0.2), velocity=vel))
-        else:
-            obstacles.append(Box(c, size=(0.06, 0.04, 0.08), velocity=vel))
+        motions.append((shape, c, vel))
+
+    def obstacles(t0: float) -> list:
+        """The obstacles of a run started at t0 of the reference run."""
+        out = []
+        for shape, c, vel in motions:
+            c = c + vel * t0
+            if shape == "sphere":
+                out.append(Sphere(c, 0.03, velocity=vel))
+            elif shape == "capsule":
+                out.append(Capsule(c, 0.02, 0.1, axis=(1.0, 0.5, 0.2), velocity=vel))
+            else:
+                out.append(Box(c, size=(0.06, 0.04, 0.08), velocity=vel))
+        return out
+
     xdot = np.concatenate([1.5 * u, [0.4, -0.3, 0.8]]) if kind == "pose" else 1.5 * u
-    task = Task(kind, velocity=xdot, duration=0.4, dt=4e-3, feedback_gain=gain)
-    a = simulate(robot, task, q0, obstacles, o, backend="python")
-    b = simulate(robot, task, q0, obstacles, o, backend="core")
-    for name, x in a.series.items():
-        y = b.series[name]
-        if x.dtype.kind in "iub":
-            np.testing.assert_array_equal(y, x, err_msg=name)
-        else:  # ddq is a difference of velocities over dt: 1e-9 in dq is 2e-9 / dt in ddq
-            tol = 2e-9 / task.dt if name == "ddq" else 1e-9
-            np.testing.assert_allclose(y, x, rtol=0, atol=tol, err_msg=name)
+    dt = 4e-3
+    task = Task(kind, velocity=xdot, duration=100 * dt, dt=dt, feedback_gain=gain)
+    ref = simulate(robot, task, q0, obstacles(0.0), o, backend="python")
+    whole = simulate(robot, task, q0, obstacles(0.0), o, backend="core")
+    lim = robot.dof_limits
+    for backend, run in (("python", ref), ("core", whole)):
+        x = run.q[:, lim.q_index[lim.bounded]]
+        assert np.all(x >= lim.lower[lim.bounded] - 1e-12), backend
+        assert np.all(x <= lim.upper[lim.bounded] + 1e-12), backend
+    part = Task(kind, velocity=xdot, duration=STRETCH * dt, dt=dt, feedback_gain=gain)
+    for k in STRETCH_STARTS:
+        qk, obs = ref.q[k], obstacles(k * dt)
+        a = simulate(robot, part, qk, obs, o, backend="python")
+        b = simulate(robot, part, qk, obs, o, backend="core")
+        for name, x in a.series.items():
+            y = b.series[name]
+            msg = f"{name}, stretch from step {k}"
+            if x.dtype.kind in "iub":
+                np.testing.assert_array_equal(y, x, err_msg=msg)
+            else:  # ddq is a difference of velocities over dt: 1e-9 in dq, 2e-9 / dt in ddq
+                tol = 2e-9 / dt if name == "ddq" else 1e-9
+                np.testing.assert_allclose(y, x, rtol=0, atol=tol, err_msg=msg)
 
 
 @pytest.mark.slow
