@@ -426,13 +426,6 @@ class StepResult:
     def __repr__(self) -> str:
         return f"StepResult(dq={self.dq!r}, diagnostics={self.diagnostics!r})"
 
-    def __eq__(self, other):
-        if not isinstance(other, StepResult):
-            return NotImplemented
-        return bool(np.array_equal(self.dq, other.dq)) and self.diagnostics == other.diagnostics
-
-    __hash__ = None  # like a tuple of arrays: not hashable
-
     def __reduce__(self):
         return (StepResult, (self.dq, self.diagnostics))
 

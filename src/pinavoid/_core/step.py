@@ -239,11 +239,11 @@ class CoreStep:
             self._obstacles = obs.obstacles
         self._obs_set = obs
 
-    def _place(self, obs: ObstacleSet, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Hand ``obs`` to the core; their centres and velocities at ``t``, shapes (K, 3)."""
+    def _positions(self, obs: ObstacleSet, t: float) -> np.ndarray:
+        """Hand ``obs`` to the core; their centres at ``t``, shape (K, 3)."""
         if obs is not self._obs_set:
             self._use(obs)
-        return obs.positions(t), obs.velocities(t)
+        return obs.positions(t)
 
     def step(
         self,
@@ -341,8 +341,7 @@ class CoreStep:
             ``(distance [m], link_index, obstacle_index)``; ``(inf, -1, -1)`` without
             obstacles. ``self.core.n_narrow`` is the number of Coal calls it made.
         """
-        pos, _ = self._place(obs, t)
-        return self.core.min_distance(q, pos)
+        return self.core.min_distance(q, self._positions(obs, t))
 
     def closest_pair(self, q: np.ndarray, obs: ObstacleSet, t: float) -> PairDistance | None:
         """The exact closest link-obstacle pair at ``q`` (:meth:`min_distance` with its record).
@@ -351,9 +350,7 @@ class CoreStep:
         ``None`` without obstacles. Writes the forward kinematics of ``q`` into the solver's
         ``data``.
         """
-        if obs is not self._obs_set:
-            self._use(obs)
-        r = self.core.closest_pair(q, obs.positions(t))
+        r = self.core.closest_pair(q, self._positions(obs, t))
         if r is None:
             return None
         d, li, k, jid, p1, local, p2, n = r
@@ -371,21 +368,16 @@ def _from_bytes(links: tuple, snap: bytes, t: float, dq: np.ndarray) -> StepDiag
 
     ``snap``: the diagnostics array, then (when the state carries them) the filtered
     obstacle velocities, row by row, as float64 bytes.
+
+    The diagnostics are the core's layout (``avoidance.hpp``: slots 0-13 scalars, 14-28 the
+    closest pair's five vectors, 30-33 scalars); ``links`` are the capsules' link names; the
+    state carries ``t``, ``dq`` and the filtered velocities ((K, 3), or (0, 3)). Every record
+    is built with :data:`_record` (no Python ``__new__`` per record); the pair's vectors are
+    views of the step's own copy of the snapshot.
     """
     a = np.frombuffer(snap).copy()  # writable, the step's own
     vel = a[DIAG_SIZE:].reshape(-1, 3) if a.size > DIAG_SIZE else _NO_VELOCITY
-    return _diagnostics(links, a[:DIAG_SIZE], t, dq, vel)
-
-
-def _diagnostics(links: tuple, diag: np.ndarray, t: float, dq: np.ndarray, vel: np.ndarray):
-    """The :class:`StepDiagnostics` of a step from a copy of its diagnostics array.
-
-    ``diag`` is the core's layout (``avoidance.hpp``: slots 0-13 scalars, 14-28 the closest
-    pair's five vectors, 30-33 scalars); ``links`` the capsules' link names; the state carries
-    ``t``, ``dq`` and ``vel`` (the filtered obstacle velocities, (K, 3), or (0, 3)). Every
-    record is built with :data:`_record` (no Python ``__new__`` per record); the pair's
-    vectors are views of ``diag``, which must be the step's own copy (no scratch memory).
-    """
+    diag = a[:DIAG_SIZE]
     v = diag.tolist()
     closest = None
     if v[9] == 1.0:
