@@ -49,6 +49,14 @@ def test_an_unknown_bare_name_lists_the_shipped_ones(tmp_path, capsys, command, 
     assert not (tmp_path / "out").exists()
 
 
+def test_a_missing_toml_file_is_read_as_a_file_not_a_name(tmp_path, capsys, monkeypatch):
+    from pinavoid.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "paper_singularity.toml", "--out", "out"]) == 2  # not the shipped one
+    assert "cannot be read" in capsys.readouterr().err
+
+
 def test_run_exits_zero_and_prints_the_table(run_all):
     proc, _ = run_all
     assert proc.returncode == 0, proc.stderr
