@@ -249,6 +249,20 @@ MIMIC_URDF = """<?xml version="1.0"?>
 """
 
 
+def _difference_clamp(model, q, dq, dt, lim):
+    """The clamp's definition with Pinocchio's difference: (q_lo - q) / dt and (q_hi - q) / dt,
+    q_lo (q_hi) being q with every bounded joint at its lower (upper) limit."""
+    import pinocchio as pin
+
+    b = lim.bounded
+    q_lo, q_hi = q.copy(), q.copy()
+    q_lo[lim.q_index[b]], q_hi[lim.q_index[b]] = lim.lower[b], lim.upper[b]
+    vmin, vmax = np.full(model.nv, -np.inf), np.full(model.nv, np.inf)
+    vmin[b] = np.asarray(pin.difference(model, q, q_lo))[b] / dt
+    vmax[b] = np.asarray(pin.difference(model, q, q_hi))[b] / dt
+    return np.clip(dq, np.where(vmin > 0.0, 0.0, vmin), np.where(vmax < 0.0, 0.0, vmax))
+
+
 def _plain_clamp(q, dq, dt, lim):
     """The clamp, one degree of freedom at a time, from its definition (clamp_step_q)."""
     out = dq.copy()
@@ -264,9 +278,9 @@ def _plain_clamp(q, dq, dt, lim):
 
 @pytest.mark.parametrize("which", ["panda", "mimic", "mixed", "one_unbounded"])
 def test_prepared_limits_clamp_and_clip_as_the_reference_functions(which, mixed, tmp_path, rng):
-    """``_StepLimits`` (the Controller's per-tick limits) against ``clamp_step_q`` (Pinocchio's
-    difference), a per-DOF loop and ``Robot.clip_to_limits``, bit for bit, also from
-    configurations outside the limits."""
+    """``_StepLimits`` (the Controller's per-tick limits) against ``clamp_step_q``, the
+    definition with Pinocchio's difference, a per-DOF loop and ``Robot.clip_to_limits``, bit
+    for bit, also from configurations outside the limits."""
     import pinocchio as pin
 
     import pinavoid
@@ -285,8 +299,11 @@ def test_prepared_limits_clamp_and_clip_as_the_reference_functions(which, mixed,
             robot.model.lowerPositionLimit[3] = -np.inf
             robot.dof_limits = dof_limits(robot.model)
     lim = robot.dof_limits
-    prepared = _StepLimits(robot.model, lim)
-    assert prepared._vector == (which != "mixed")
+    prepared = _StepLimits(lim)
+    # the mixed robot's bounded coordinates in q are not their indices in v
+    assert (not np.array_equal(prepared.index, np.flatnonzero(prepared.bounded))) == (
+        which == "mixed"
+    )
     lo = np.where(np.isfinite(lim.lower), lim.lower, -np.pi)
     hi = np.where(np.isfinite(lim.upper), lim.upper, np.pi)
     clamped = 0
@@ -298,6 +315,7 @@ def test_prepared_limits_clamp_and_clip_as_the_reference_functions(which, mixed,
             out = prepared.clamp(q, dq, dt)
             ref = clamp_step_q(robot.model, q, dq, dt, lim)
             assert out.tobytes() == ref.tobytes()
+            assert out.tobytes() == _difference_clamp(robot.model, q, dq, dt, lim).tobytes()
             assert out.tobytes() == _plain_clamp(q, dq, dt, lim).tobytes()
             clamped += int(np.any(out != dq))
             q1 = np.asarray(pin.integrate(robot.model, q, out * dt))

@@ -262,7 +262,7 @@ class Controller:
         self.enforce_position_limits = bool(enforce_position_limits)
         self._p_dim = 2 if task == "planar" else 3
         acc = self.solver.acceleration_limits
-        self._limits = _StepLimits(robot.model, robot.dof_limits)
+        self._limits = _StepLimits(robot.dof_limits)
         self._brake = acc is not None and self.enforce_position_limits and self._limits.any
         self.reset()
 

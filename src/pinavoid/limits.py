@@ -36,7 +36,9 @@ the step bounds of each bounded joint measured with ``pin.difference``:
     \dot q_{max} = \tfrac{1}{\Delta t}\,(q_{hi} \ominus q)
 
 where :math:`q_{lo}` (:math:`q_{hi}`) is ``q`` with every bounded joint set to its lower
-(upper) limit.
+(upper) limit. A bounded joint's configuration is a vector, so on its coordinates
+:math:`\ominus` is the plain difference (bit for bit, also beside continuous or spherical
+joints; the tests check it against ``pin.difference``), which the clamp computes directly.
 """
 
 from __future__ import annotations
@@ -206,9 +208,10 @@ def clamp_step(q, dq, dt: float, lower, upper) -> np.ndarray:
 def clamp_step_q(model: pin.Model, q, dq, dt: float, limits: DofLimits | None = None):
     r""":func:`clamp_step` for a configuration of any joint types (size ``nq``).
 
-    The step bounds of each bounded degree of freedom are measured with ``pin.difference``
-    from ``q`` to ``q`` with that joint at its lower / upper limit (see the module
-    docstring); unbounded degrees of freedom keep their velocity.
+    The step bounds of each bounded degree of freedom are its distances to its lower / upper
+    limit over ``dt`` (``pin.difference`` from ``q`` to ``q`` with that joint at its limit,
+    which on these vector joints is the plain difference; see the module docstring);
+    unbounded degrees of freedom keep their velocity.
 
     Args:
         model: Pinocchio model.
@@ -234,53 +237,32 @@ def clamp_step_q(model: pin.Model, q, dq, dt: float, limits: DofLimits | None = 
 
 def _clamp_step_q(model: pin.Model, q: np.ndarray, dq: np.ndarray, dt: float, lim: DofLimits):
     """:func:`clamp_step_q` on validated inputs (float64 arrays of the right shapes)."""
-    b = lim.bounded
-    if not b.any():
-        return dq.copy()
-    idx = lim.q_index[b]
-    q_lo, q_hi = q.copy(), q.copy()
-    q_lo[idx], q_hi[idx] = lim.lower[b], lim.upper[b]
-    vmin = np.full(model.nv, -np.inf)
-    vmax = np.full(model.nv, np.inf)
-    vmin[b] = np.asarray(pin.difference(model, q, q_lo))[b] / dt
-    vmax[b] = np.asarray(pin.difference(model, q, q_hi))[b] / dt
-    # outside the range on one side: may still move inwards, never outwards
-    vmax = np.where(vmax < 0.0, 0.0, vmax)
-    vmin = np.where(vmin > 0.0, 0.0, vmin)
-    return np.clip(dq, vmin, vmax)
+    return _StepLimits(lim).clamp(q, dq, dt)
 
 
 class _StepLimits:
     """The bounded degrees of freedom of a model, prepared once for a loop's every tick.
 
     :meth:`clamp` is :func:`clamp_step_q` and :meth:`clip` is
-    :meth:`pinavoid.robot.Robot.clip_to_limits`, bit for bit, on validated inputs. On a model
-    whose configurations are vectors (``nq == nv``: revolute, prismatic, mimic joints),
-    ``pin.difference(q, x)`` is ``x - q`` and the clamp subtracts directly.
+    :meth:`pinavoid.robot.Robot.clip_to_limits`, on validated inputs. A bounded degree of
+    freedom belongs to a joint whose configuration is a vector (revolute, prismatic:
+    :func:`dof_limits` bounds no other), where ``pin.difference(q, x)`` is ``x - q``
+    coordinate by coordinate, also in a model with continuous or spherical joints: the clamp
+    subtracts directly (the test compares it with ``pin.difference``, bit for bit).
 
     Args:
-        model: the Pinocchio model.
-        limits: its :class:`DofLimits`.
+        limits: the model's :class:`DofLimits`.
     """
 
-    def __init__(self, model: pin.Model, limits: DofLimits):
-        self.model = model
-        self.limits = limits
+    def __init__(self, limits: DofLimits):
         self.bounded = limits.bounded  #: mask, shape (nv,)
         self.any = bool(self.bounded.any())  #: some degree of freedom is bounded
         self.index = limits.q_index[self.bounded]  #: their coordinates in q
         self.lower = limits.lower[self.bounded]  #: their lower limits
         self.upper = limits.upper[self.bounded]  #: their upper limits
-        # nq == nv: every joint's configuration is a vector (mimic joints have none), so
-        # each bounded degree of freedom's coordinate in q is its own index in v
-        self._vector = model.nq == model.nv and np.array_equal(
-            self.index, np.flatnonzero(self.bounded)
-        )
 
     def clamp(self, q: np.ndarray, dq: np.ndarray, dt: float) -> np.ndarray:
         """:func:`clamp_step_q` for float64 ``q`` (nq,) and ``dq`` (nv,), ``dt`` > 0 [s]."""
-        if not self._vector:
-            return _clamp_step_q(self.model, q, dq, dt, self.limits)
         out = dq.copy()
         if not self.any:
             return out
