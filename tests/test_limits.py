@@ -320,4 +320,9 @@ def test_prepared_limits_clamp_and_clip_as_the_reference_functions(which, mixed,
             clamped += int(np.any(out != dq))
             q1 = np.asarray(pin.integrate(robot.model, q, out * dt))
             assert prepared.clip(q1).tobytes() == robot.clip_to_limits(q1).tobytes()
+            clipped = q1.copy()
+            for k in np.flatnonzero(lim.bounded):  # one coordinate at a time
+                i = lim.q_index[k]
+                clipped[i] = min(max(q1[i], lim.lower[k]), lim.upper[k])
+            np.testing.assert_array_equal(prepared.clip(q1), clipped)
     assert clamped > 50  # the limits did act

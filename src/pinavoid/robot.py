@@ -28,7 +28,7 @@ from ._io import parse_xml, read_input
 from .capsules import CapsuleOverride, LinkCapsule, build_capsules, fit_capsule
 from .capsules import _frame_from_axis as _frame_from_axis  # re-export: obstacles.py uses it
 from .errors import ConfigurationError, FrameNotFound, InvalidInput, RobotNotFound, URDFError
-from .limits import DofLimits, clamp_step_q, dof_limits
+from .limits import DofLimits, _StepLimits, clamp_step_q, dof_limits
 from .limits import dof_values as _dof_values
 
 __all__ = [
@@ -330,12 +330,7 @@ class Robot:
 
     def clip_to_limits(self, q: Any) -> np.ndarray:
         """``q`` with every bounded joint clipped into its limits, shape (nq,)."""
-        q = np.array(q, dtype=float)
-        lim = self.dof_limits
-        b = lim.bounded
-        idx = lim.q_index[b]
-        q[idx] = np.clip(q[idx], lim.lower[b], lim.upper[b])
-        return q
+        return _StepLimits(self.dof_limits).clip(np.asarray(q, dtype=float))
 
     def frame_placement(self, q: Any, frame: str | None = None) -> pin.SE3:
         """Placement of ``frame`` (default: end effector) in the world at ``q``."""
