@@ -407,6 +407,28 @@ def test_a_dead_pool_worker_is_a_sweep_error_and_the_rest_resumes(tmp_path):
     assert same_rows(table_rows(read_table(res.results)), _reference(tiny(), 6), ignore=())
 
 
+def write_to_a_pipe_without_reader(_):
+    """What a worker does when the interrupted command it reports to has exited."""
+    r, w = os.pipe()
+    os.close(r)
+    os.write(w, b"a result")
+    return "written"
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGPIPE"), reason="POSIX signals")
+def test_a_pool_worker_without_a_reader_ends_without_a_traceback(capfd):
+    from pinavoid.sweep.engines import PoolEngine
+
+    engine = PoolEngine(2)
+    try:
+        with pytest.raises(SweepError, match="worker process died"):
+            list(engine.map_unordered(write_to_a_pipe_without_reader, [(0,)]))
+    finally:
+        engine.close(abort=True)
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
 def test_a_second_sweep_into_the_same_folder_is_refused(tmp_path):
     out = tmp_path / "out"
     with SweepStore(out, tiny()):  # a sweep running into out

@@ -115,7 +115,15 @@ def _worker_died(exc: BaseException) -> SweepError:
 
 
 def _ignore_sigint() -> None:  # worker initialiser (top level: picklable)
+    """A pool worker ignores Ctrl-C (the command stops it) and dies quietly without a reader.
+
+    A worker that finishes a scene just as an interrupted sweep exits writes its result
+    into a pipe nobody reads: with SIGPIPE's default action it ends there, instead of
+    printing a BrokenPipeError traceback under the command's own message (seen in CI).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
 
 
 @contextlib.contextmanager
